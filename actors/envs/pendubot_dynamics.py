@@ -1,0 +1,118 @@
+"""Pendubot equations of motion: the seed's acceleration-input model and the C.1 torque plant.
+
+Convention everywhere in dexray: θ1 is link 1 measured from the upward vertical, θ2 is link 2
+relative to link 1, so the upright equilibria are θ1 + θ2 = 0 with zero velocity. States are
+``x = [θ1, θ2, θ̇1, θ̇2]``; all functions accept a batch ``[..., 4]`` so vectorised envs, the
+rig's plant node and the leaderboard battery share one implementation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+G = 9.81
+
+
+@dataclass(frozen=True)
+class AccelParams:
+    """Link-2 parameters of the seed's rig (Table 1). Link 1 is driven in acceleration, so m1, l1, I1 never enter."""
+
+    L1: float = 0.1645  # link-1 axis to link-2 axis [m]
+    m2: float = 0.1592  # link-2 mass [kg]
+    l2: float = 0.1512  # link-2 axis to link-2 COM [m]
+    I2: float = 7.9454e-4  # link-2 inertia about its COM [kg m^2]
+    c: float = 1.6626e-5  # link-2 viscous friction [N m s/rad]
+    coulomb: float = 0.0  # link-2 Coulomb friction [N m] (unmodelled by the seed; the rig adds it)
+    g: float = G
+
+    def scaled(self, **factors: float) -> AccelParams:
+        """A copy with some fields multiplied, e.g. ``p.scaled(m2=1.1)`` (domain randomisation)."""
+        return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
+
+
+def accel_derivative(x: np.ndarray, u: np.ndarray | float, p: AccelParams) -> np.ndarray:
+    """ẋ for u = θ̈1 (the digest's corrected eq. 5): θ̈2 = [g h6 s12 − h4 s2 θ̇1² − c θ̇2 − (h3 + h4 c2) u] / h3."""
+    th1, th2, dth1, dth2 = np.moveaxis(np.asarray(x, dtype=float), -1, 0)
+    u = np.asarray(u, dtype=float)
+    h3 = p.m2 * p.l2**2 + p.I2
+    h4 = p.m2 * p.L1 * p.l2
+    h6 = p.m2 * p.l2
+    friction = p.c * dth2 + p.coulomb * np.tanh(dth2 / 1e-2)
+    ddth2 = (p.g * h6 * np.sin(th1 + th2) - h4 * np.sin(th2) * dth1**2 - friction - (h3 + h4 * np.cos(th2)) * u) / h3
+    return np.stack([dth1, dth2, np.broadcast_to(u, dth1.shape), ddth2], axis=-1)
+
+
+@dataclass(frozen=True)
+class TorqueParams:
+    """A double_pendulum-style plant driven by torque on joint 1 (pendubot). Defaults: design C.1, model 1.0.
+
+    I1, I2 are inertias about the joint axes (the double_pendulum convention); r_i are COM distances.
+    The leaderboard simulates with Ir, b and cf set to zero and a 6 N m torque limit on joint 1.
+    """
+
+    m1: float = 0.5235
+    m2: float = 0.6256
+    l1: float = 0.2
+    l2: float = 0.3
+    r1: float = 0.2
+    r2: float = 0.2557
+    I1: float = 0.03189
+    I2: float = 0.05087
+    Ir: float = 0.0
+    gr: float = 6.0
+    b1: float = 0.0
+    b2: float = 0.0
+    cf1: float = 0.0
+    cf2: float = 0.0
+    torque_limit: float = 6.0
+    g: float = G
+
+    def scaled(self, **factors: float) -> TorqueParams:
+        return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
+
+
+def torque_derivative(x: np.ndarray, tau1: np.ndarray | float, p: TorqueParams) -> np.ndarray:
+    """ẋ for a torque on joint 1 (joint 2 passive), in dexray's upright-zero convention.
+
+    The double_pendulum equations use q1 = θ1 + π (hanging at zero); gravity terms flip sign accordingly.
+    """
+    th1, th2, dth1, dth2 = np.moveaxis(np.asarray(x, dtype=float), -1, 0)
+    tau1 = np.asarray(tau1, dtype=float)
+    q1 = th1 + np.pi
+    c2, s2 = np.cos(th2), np.sin(th2)
+    m11 = p.I1 + p.I2 + p.m2 * p.l1**2 + 2 * p.m2 * p.l1 * p.r2 * c2 + p.gr**2 * p.Ir + p.Ir
+    m12 = p.I2 + p.m2 * p.l1 * p.r2 * c2
+    m22 = p.I2
+    coupling = p.m2 * p.l1 * p.r2 * s2
+    # gravity torque −∂V/∂q with V = −m1 g r1 cos q1 − m2 g (l1 cos q1 + r2 cos(q1 + q2))
+    g1 = -p.m1 * p.g * p.r1 * np.sin(q1) - p.m2 * p.g * (p.l1 * np.sin(q1) + p.r2 * np.sin(q1 + th2))
+    g2 = -p.m2 * p.g * p.r2 * np.sin(q1 + th2)
+    f1 = p.b1 * dth1 + p.cf1 * np.arctan(100 * dth1)
+    f2 = p.b2 * dth2 + p.cf2 * np.arctan(100 * dth2)
+    rhs1 = tau1 + coupling * (2 * dth1 * dth2 + dth2**2) + g1 - f1
+    rhs2 = -coupling * dth1**2 + g2 - f2
+    det = m11 * m22 - m12 * m12
+    ddth1 = (m22 * rhs1 - m12 * rhs2) / det
+    ddth2 = (m11 * rhs2 - m12 * rhs1) / det
+    return np.stack([dth1, dth2, ddth1, ddth2], axis=-1)
+
+
+def rk4_step(deriv, x: np.ndarray, u, dt: float, params) -> np.ndarray:
+    """One classical RK4 step ("ode4") with u held (zero-order hold)."""
+    k1 = deriv(x, u, params)
+    k2 = deriv(x + 0.5 * dt * k1, u, params)
+    k3 = deriv(x + 0.5 * dt * k2, u, params)
+    k4 = deriv(x + dt * k3, u, params)
+    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray:
+    """Wrap to [−π, π)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def target_state(tau: float) -> np.ndarray:
+    """The upright equilibrium for target τ (Table 3): θ1* = τ, θ2* = −τ."""
+    return np.array([tau, -tau, 0.0, 0.0])

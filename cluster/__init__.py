@@ -1,0 +1,1 @@
+"""Where and how dexray runs: cluster lifecycle, CLI, config, run directories, metrics, the bus."""
