@@ -73,30 +73,53 @@ class TorqueParams:
         return replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
 
 
-def torque_derivative(x: np.ndarray, tau1: np.ndarray | float, p: TorqueParams) -> np.ndarray:
-    """ẋ for a torque on joint 1 (joint 2 passive), in dexray's upright-zero convention.
+def torque_terms(x: np.ndarray, p: TorqueParams):
+    """Mass matrix entries and the non-input forces h of M q̈ = τ + h, batched over x[..., 4].
 
-    The double_pendulum equations use q1 = θ1 + π (hanging at zero); gravity terms flip sign accordingly.
+    Controllers (partial feedback linearisation) and the derivative share this, so both see the same plant.
+    The motor-inertia terms follow double_pendulum's ``DoublePendulumPlant``: M11 += (gr² + 1) Ir,
+    M12 −= gr Ir, M22 += gr² Ir.
     """
     th1, th2, dth1, dth2 = np.moveaxis(np.asarray(x, dtype=float), -1, 0)
-    tau1 = np.asarray(tau1, dtype=float)
     q1 = th1 + np.pi
     c2, s2 = np.cos(th2), np.sin(th2)
-    m11 = p.I1 + p.I2 + p.m2 * p.l1**2 + 2 * p.m2 * p.l1 * p.r2 * c2 + p.gr**2 * p.Ir + p.Ir
-    m12 = p.I2 + p.m2 * p.l1 * p.r2 * c2
-    m22 = p.I2
+    m11 = p.I1 + p.I2 + p.m2 * p.l1**2 + 2 * p.m2 * p.l1 * p.r2 * c2 + (p.gr**2 + 1) * p.Ir
+    m12 = p.I2 + p.m2 * p.l1 * p.r2 * c2 - p.gr * p.Ir
+    m22 = p.I2 + p.gr**2 * p.Ir
     coupling = p.m2 * p.l1 * p.r2 * s2
     # gravity torque −∂V/∂q with V = −m1 g r1 cos q1 − m2 g (l1 cos q1 + r2 cos(q1 + q2))
     g1 = -p.m1 * p.g * p.r1 * np.sin(q1) - p.m2 * p.g * (p.l1 * np.sin(q1) + p.r2 * np.sin(q1 + th2))
     g2 = -p.m2 * p.g * p.r2 * np.sin(q1 + th2)
     f1 = p.b1 * dth1 + p.cf1 * np.arctan(100 * dth1)
     f2 = p.b2 * dth2 + p.cf2 * np.arctan(100 * dth2)
-    rhs1 = tau1 + coupling * (2 * dth1 * dth2 + dth2**2) + g1 - f1
-    rhs2 = -coupling * dth1**2 + g2 - f2
+    h1 = coupling * (2 * dth1 * dth2 + dth2**2) + g1 - f1
+    h2 = -coupling * dth1**2 + g2 - f2
+    return m11, m12, m22, h1, h2
+
+
+def torque_derivative(
+    x: np.ndarray, tau1: np.ndarray | float, p: TorqueParams, tau2: np.ndarray | float = 0.0
+) -> np.ndarray:
+    """ẋ for a torque on joint 1 (joint 2 passive), in dexray's upright-zero convention.
+
+    The double_pendulum equations use q1 = θ1 + π (hanging at zero); gravity terms flip sign accordingly.
+    ``tau2`` is an external torque on the passive joint (the leaderboard's perturbation pulses hit both joints).
+    Parameter fields may be arrays broadcasting against x[..., 0], one plant per batch row.
+    """
+    x = np.asarray(x, dtype=float)
+    m11, m12, m22, h1, h2 = torque_terms(x, p)
+    rhs1 = np.asarray(tau1, dtype=float) + h1
+    rhs2 = np.asarray(tau2, dtype=float) + h2
     det = m11 * m22 - m12 * m12
     ddth1 = (m22 * rhs1 - m12 * rhs2) / det
     ddth2 = (m11 * rhs2 - m12 * rhs1) / det
-    return np.stack([dth1, dth2, ddth1, ddth2], axis=-1)
+    return np.stack([x[..., 2], x[..., 3], ddth1, ddth2], axis=-1)
+
+
+def tip_height(x: np.ndarray, p: TorqueParams) -> np.ndarray:
+    """End-effector height above the base [m]; the leaderboard's "height" success test uses 0.9 (l1 + l2)."""
+    x = np.asarray(x, dtype=float)
+    return p.l1 * np.cos(x[..., 0]) + p.l2 * np.cos(x[..., 0] + x[..., 1])
 
 
 def rk4_step(deriv, x: np.ndarray, u, dt: float, params) -> np.ndarray:
@@ -116,3 +139,14 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray:
 def target_state(tau: float) -> np.ndarray:
     """The upright equilibrium for target τ (Table 3): θ1* = τ, θ2* = −τ."""
     return np.array([tau, -tau, 0.0, 0.0])
+
+
+OBS_NAMES = ["sin_th1", "cos_th1", "sin_th2", "cos_th2", "dth1", "dth2", "target"]
+
+
+def observation(x: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
+    """The seed's 7-D observation ``[sin θ1, cos θ1, sin θ2, cos θ2, θ̇1, θ̇2, τ]`` for states ``[..., 4]``."""
+    x = np.asarray(x, dtype=np.float32)
+    tau = np.broadcast_to(np.asarray(tau, dtype=np.float32), x.shape[:-1])
+    th1, th2, dth1, dth2 = np.moveaxis(x, -1, 0)
+    return np.stack([np.sin(th1), np.cos(th1), np.sin(th2), np.cos(th2), dth1, dth2, tau], axis=-1)
