@@ -67,7 +67,7 @@ class TrajectoryBatch:
 def make_vector_env(
     env_id: str, num_envs: int, seed: int, env_kwargs: dict | None = None
 ) -> gym.vector.VectorEnv:
-    """The env's own batched implementation where it registers one, else a SyncVectorEnv; same-step autoreset."""
+    """The env's own batched implementation if it registers one, else a SyncVectorEnv; same-step autoreset."""
     import dexray.actors.envs  # noqa: F401  (registers dexray/* envs)
 
     env_kwargs = dict(env_kwargs or {})

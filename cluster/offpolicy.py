@@ -65,8 +65,8 @@ def check_fits(cfg: OffPolicyConfig) -> None:
     have = ray.cluster_resources().get("CPU", 0.0)
     if need > have + 1e-9:
         raise UserError(
-            f"this configuration needs {need:g} CPUs (learner {cfg.learner_cpus:g} + {cfg.num_workers} workers × "
-            f"{cfg.worker_cpus:g}) but the cluster has {have:g}; lower num_workers or worker_cpus"
+            f"this configuration needs {need:g} CPUs (learner {cfg.learner_cpus:g} + {cfg.num_workers} "
+            f"workers × {cfg.worker_cpus:g}) but the cluster has {have:g}; lower num_workers or worker_cpus"
         )
 
 

@@ -99,8 +99,7 @@ class PolicyBundle:
             with np.load(path, allow_pickle=False) as z:
                 header = json.loads(str(z["header"]))
                 layers = [(z[f"W{i}"], z[f"b{i}"]) for i in range(header["n_layers"])]
-                mean = z["obs_mean"] if "obs_mean" in z else None
-                std = z["obs_std"] if "obs_std" in z else None
+                mean, std = z.get("obs_mean"), z.get("obs_std")
         except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
             raise UserError(
                 f"{path} is not a dexray policy bundle ({exc.__class__.__name__}: {exc})"

@@ -33,7 +33,7 @@ class PPOConfig:
 
 
 def gae(rewards, values, next_values, terminated, done, gamma: float, lam: float):
-    """Advantages and returns over ``[T, N]``; ``done`` cuts the recursion, ``terminated`` also the bootstrap."""
+    """Advantages and returns over ``[T, N]``: ``done`` cuts the recursion, ``terminated`` the bootstrap."""
     advantages = np.zeros_like(rewards)
     last = np.zeros(rewards.shape[1], dtype=rewards.dtype)
     for t in reversed(range(len(rewards))):
@@ -54,7 +54,7 @@ class PPO:
         self.updates = 0
 
     def update(self, batch) -> dict[str, float]:
-        """One PPO iteration on a TrajectoryBatch with ``extras['log_prob']``, ``['value']``, ``['next_value']``."""
+        """One PPO iteration on a TrajectoryBatch with ``log_prob``, ``value`` and ``next_value`` extras."""
         cfg = self.cfg
         done = np.logical_or(batch.terminated, batch.truncated).astype(np.float32)
         adv, ret = gae(
