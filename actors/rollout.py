@@ -123,6 +123,14 @@ class RolloutWorker:
     def ping(self) -> int:
         return self.version
 
+    def where(self) -> dict:
+        """The node and process this worker runs in (placement checks, fault-injection tests)."""
+        import os
+
+        import ray
+
+        return {"node_id": ray.get_runtime_context().get_node_id(), "pid": os.getpid()}
+
     @torch.no_grad()
     def _act(self, obs: np.ndarray, random: bool) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         if random:

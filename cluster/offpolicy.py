@@ -81,11 +81,13 @@ def train_offpolicy(
     resume: dict | None = None,
     bar=None,
     max_seconds: float | None = None,
+    on_iteration: Callable[[TrainState, list], None] | None = None,
 ) -> tuple[TrainState, dict]:
     """Train until ``total_env_steps`` (or ``max_seconds``); returns the driver state and final weights.
 
     ``evaluate(weights) -> metrics`` runs every ``eval_every_steps`` (it may set ``solved``);
-    ``on_checkpoint(env_steps, state)`` receives a full, resumable state dict.
+    ``on_checkpoint(env_steps, state)`` receives a full, resumable state dict;
+    ``on_iteration(state, workers)`` sees the worker handles (tests use it to kill one).
     """
     check_fits(cfg)
     algo_cfg = cfg.algo_config()
@@ -180,6 +182,8 @@ def train_offpolicy(
                 ret=row.get("episode/return_mean", float("nan")),
                 ups=metrics.get("updates_per_s", 0.0),
             )
+        if on_iteration is not None:
+            on_iteration(state, workers)
         if time.monotonic() - last_checkpoint > cfg.checkpoint_every_s:
             checkpoint()
             last_checkpoint = time.monotonic()

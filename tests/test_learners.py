@@ -1,0 +1,118 @@
+"""Learner building blocks checked against reference computations."""
+
+import numpy as np
+import pytest
+import torch
+
+from dexray.learners.networks import CriticEnsemble, TanhGaussianActor
+from dexray.learners.ppo import gae
+from dexray.learners.replay import ReplayBuffer
+from dexray.learners.td3 import TD3, TD3Config
+from dexray.learners.tqc import TQC, TQCConfig, quantile_huber_loss, quantile_huber_loss_pairwise
+
+
+@pytest.mark.parametrize("scale", [0.3, 3.0, 80.0])
+def test_sorted_quantile_loss_equals_pairwise(scale):
+    gen = torch.Generator().manual_seed(0)
+    q = (torch.randn(64, 3, 25, generator=gen, dtype=torch.float64) * scale).requires_grad_(True)
+    target = (torch.randn(64, 69, generator=gen, dtype=torch.float64) * scale).sort(dim=1).values
+    target[:, 10] = target[:, 9]  # ties
+    ref = quantile_huber_loss_pairwise(q, target)
+    (g_ref,) = torch.autograd.grad(ref, q)
+    fast = quantile_huber_loss(q, target)
+    (g_fast,) = torch.autograd.grad(fast, q)
+    assert fast.item() == pytest.approx(ref.item(), rel=1e-9)
+    assert torch.allclose(g_fast, g_ref, rtol=1e-7, atol=1e-12)
+
+
+def test_critic_ensemble_members_are_independent_linear_stacks():
+    ens = CriticEnsemble(5, 2, [16, 16], n=3, out=4)
+    obs, act = torch.randn(7, 5), torch.randn(7, 2)
+    out = ens(obs, act)
+    assert out.shape == (7, 3, 4)
+    x = torch.cat([obs, act], -1)
+    for i in range(3):
+        h = x
+        for j, layer in enumerate(ens.layers):
+            h = h @ layer.weight[i] + layer.bias[i]
+            h = torch.relu(h) if j < len(ens.layers) - 1 else h
+        assert torch.allclose(out[:, i], h, atol=1e-6)
+
+
+def test_tanh_gaussian_log_prob_matches_torch_distributions():
+    torch.manual_seed(0)
+    actor = TanhGaussianActor(4, 2, [32])
+    obs = torch.randn(1000, 4)
+    torch.manual_seed(1)
+    action, logp = actor(obs)
+    mean, log_std = actor.head(actor.trunk(obs)).chunk(2, -1)
+    base = torch.distributions.Normal(mean, log_std.clamp(-20, 2).exp())
+    dist = torch.distributions.TransformedDistribution(
+        base, [torch.distributions.TanhTransform(cache_size=1)]
+    )
+    clipped = action.clamp(-1 + 1e-6, 1 - 1e-6)
+    ref = dist.log_prob(clipped).sum(-1)
+    ok = action.abs().max(-1).values < 0.999  # atanh is ill-conditioned at the bounds
+    assert torch.allclose(logp[ok], ref[ok], atol=1e-3)
+
+
+def test_gae_matches_hand_computation():
+    r = np.array([[1.0], [1.0], [1.0]], np.float32)
+    v = np.array([[0.5], [0.5], [0.5]], np.float32)
+    nv = np.array([[0.5], [0.5], [2.0]], np.float32)
+    term = np.array([[0], [1], [0]], np.float32)  # step 1 ends in a terminal state
+    done = np.array([[0], [1], [1]], np.float32)  # step 2 is a truncation: bootstrap from nv
+    adv, ret = gae(r, v, nv, term, done, gamma=0.9, lam=0.5)
+    d2 = 1 + 0.9 * 2.0 - 0.5
+    d1 = 1 + 0.0 - 0.5
+    d0 = 1 + 0.9 * 0.5 - 0.5
+    assert adv[:, 0] == pytest.approx([d0 + 0.45 * d1, d1, d2])
+    assert ret[:, 0] == pytest.approx(adv[:, 0] + 0.5)
+
+
+def test_replay_wraps_and_restores():
+    rb = ReplayBuffer(2, 1, capacity=5, seed=0)
+    for i in range(3):
+        rb.add(np.full((3, 2), i), np.zeros((3, 1)), np.full(3, i), np.zeros((3, 2)), np.zeros(3))
+    assert rb.size == 5 and rb.pos == 4
+    assert sorted(rb.rewards.tolist()) == [1, 1, 2, 2, 2]
+    clone = ReplayBuffer(2, 1, capacity=5)
+    clone.load_state_dict(rb.state_dict())
+    assert torch.equal(clone.sample(8)["rewards"], rb.sample(8)["rewards"])
+
+
+def _fit_bandit(algo, steps=300):
+    """A one-step task (terminal after one action) with reward −(a − 0.5)²: the policy must find a≈0.5."""
+    rb = ReplayBuffer(1, 1, 10_000, seed=0)
+    a = np.random.default_rng(0).uniform(-1, 1, (4000, 1)).astype(np.float32)
+    obs = np.ones((4000, 1), np.float32)
+    rb.add(obs, a, -((a[:, 0] - 0.5) ** 2), obs, np.ones(4000))
+    for _ in range(steps):
+        algo.update(rb.sample(128))
+    with torch.no_grad():
+        return algo.actor(torch.ones(1, 1), deterministic=True)[0].item()
+
+
+def test_tqc_and_td3_find_the_best_action_of_a_bandit():
+    tqc = TQC(1, 1, TQCConfig(actor_hidden=[32, 32], critic_hidden=[64, 64], batch_size=128, lr=3e-3), seed=0)
+    td3 = TD3(1, 1, TD3Config(actor_hidden=[32, 32], critic_hidden=[64, 64], batch_size=128, lr=3e-3), seed=0)
+    assert _fit_bandit(tqc, 400) == pytest.approx(0.5, abs=0.15)
+    assert _fit_bandit(td3, 400) == pytest.approx(0.5, abs=0.15)
+
+
+def test_learner_state_roundtrip_continues_identically():
+    cfg = TQCConfig(actor_hidden=[16], critic_hidden=[16], batch_size=8, buffer_size=100)
+    a, b = TQC(3, 1, cfg, seed=0), TQC(3, 1, cfg, seed=5)
+    b.load_state_dict(a.state_dict())
+    batch = {
+        "obs": torch.randn(8, 3),
+        "actions": torch.rand(8, 1) * 2 - 1,
+        "rewards": torch.randn(8),
+        "next_obs": torch.randn(8, 3),
+        "terminated": torch.zeros(8),
+    }
+    torch.manual_seed(3)
+    ma = a.update(batch)
+    torch.manual_seed(3)
+    mb = b.update(batch)
+    assert ma == mb
