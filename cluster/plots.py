@@ -1,0 +1,54 @@
+"""Learning-curve PNGs from a run's metrics.csv, drawn headless (matplotlib Agg)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from dexray.cluster.errors import UserError
+from dexray.cluster.metrics import read_metrics_csv
+from dexray.cluster.rundir import atomic_path
+
+
+def plot_learning_curves(
+    metrics_csv: str | Path, out_png: str | Path, keys: Sequence[str], x: str = "step"
+) -> Path:
+    """One panel per metric in `keys` against column `x`; rows where a metric is empty are skipped."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics_csv = Path(metrics_csv)
+    if not metrics_csv.is_file():
+        raise UserError(f"metrics file not found: {metrics_csv}")
+    cols = read_metrics_csv(metrics_csv)
+    missing = [k for k in (x, *keys) if k not in cols]
+    if missing:
+        have = ", ".join(k for k in cols if k != "wall_time")
+        raise UserError(f"{metrics_csv} has no column {missing[0]!r} (it has: {have})")
+    if not keys:
+        raise UserError("plot_learning_curves needs at least one metric key")
+
+    ncols = min(len(keys), 3)
+    nrows = math.ceil(len(keys) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
+    try:
+        for ax, key in zip(axes.flat, keys):
+            ok = np.isfinite(cols[key]) & np.isfinite(cols[x])
+            ax.plot(cols[x][ok], cols[key][ok], lw=1.4)
+            ax.set_title(key, fontsize=10)
+            ax.set_xlabel(x)
+            ax.grid(alpha=0.3)
+        for ax in list(axes.flat)[len(keys) :]:
+            ax.set_visible(False)
+        fig.tight_layout()
+        out_png = Path(out_png)
+        with atomic_path(out_png) as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
+    finally:
+        plt.close(fig)
+    return out_png
