@@ -68,8 +68,13 @@ def make_vector_env(
     env_id: str, num_envs: int, seed: int, env_kwargs: dict | None = None
 ) -> gym.vector.VectorEnv:
     """The env's own batched implementation if it registers one, else a SyncVectorEnv; same-step autoreset."""
+    import importlib
+
     import dexray.actors.envs  # noqa: F401  (registers dexray/* envs)
 
+    if ":" in env_id:  # "package.module:Env-v0": import the module that registers a user's env
+        module, env_id = env_id.split(":", 1)
+        importlib.import_module(module)
     env_kwargs = dict(env_kwargs or {})
     spec = gym.spec(env_id)
     if spec.vector_entry_point is not None:

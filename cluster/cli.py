@@ -1,9 +1,104 @@
-"""The `dexray` command line."""
+"""The `dexray` command line: one sub-command per pipeline, `dexray bench ...` for benchmarks.
+
+Every pipeline command runs on the embedded local two-core Ray cluster unless `--address` or
+RAY_ADDRESS names an existing one, and each is a valid `ray job submit` entrypoint.
+"""
+
+from __future__ import annotations
+
+import sys
+from importlib.metadata import version as _dist_version
+from pathlib import Path
 
 import typer
 
-app = typer.Typer(help="dexray: distributed sim-to-real robot learning on Ray.")
+from dexray.cluster.errors import UserError
+
+app = typer.Typer(
+    help="dexray: distributed sim-to-real robot learning on Ray, MuJoCo and PyTorch.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+bench_app = typer.Typer(
+    help="Benchmarks: JSON results with baselines measured in the same run.", no_args_is_help=True
+)
+app.add_typer(bench_app, name="bench")
+
+
+def _register_subapps() -> None:
+    from dexray.cluster.cluster_cli import app as cluster_app
+
+    app.add_typer(cluster_app, name="cluster", help="A local two-core Ray head: up, down, status.")
+
+
+_register_subapps()
+
+ADDRESS = typer.Option(
+    None, "--address", help="Ray cluster address; default: RAY_ADDRESS, else an embedded local one."
+)
+
+
+def __version__() -> str:
+    return _dist_version("dexray")
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"dexray {__version__()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version."
+    ),
+) -> None:
+    """dexray: distributed sim-to-real robot learning on Ray, MuJoCo and PyTorch."""
+
+
+@bench_app.command("rollout")
+def bench_rollout_cmd(
+    env: str = typer.Option("pendubot", help="Env id, or 'pendubot' for dexray/Pendubot-v0."),
+    num_envs: int = typer.Option(16, help="Envs per worker and in the SyncVectorEnv."),
+    workers: int = typer.Option(2, help="Rollout workers on the cluster."),
+    seconds: float = typer.Option(10.0, help="Seconds measured per configuration."),
+    json_out: Path = typer.Option(None, "--json", help="Write the result here as JSON."),
+    address: str = ADDRESS,
+) -> None:
+    """Env-steps/s: a plain loop, gymnasium SyncVectorEnv and dexray rollout workers, in one run."""
+    from dexray.cluster.bench import bench_rollout, write_result
+    from dexray.cluster.runtime import connect
+
+    connect(address)
+    env_id = "dexray/Pendubot-v0" if env == "pendubot" else env
+    write_result(bench_rollout(env_id, num_envs=num_envs, num_workers=workers, seconds=seconds), json_out)
+
+
+@bench_app.command("tqc")
+def bench_tqc_cmd(
+    env: str = typer.Option("pendubot", help="Env id, or 'pendubot' for dexray/Pendubot-v0."),
+    quick: bool = typer.Option(
+        False, "--quick", help="Only update throughput; skip the train-to-solve part."
+    ),
+    net: str = typer.Option("seed", help="'seed' (actor 2x400, critics 3x512) or 'small' (2x256 both)."),
+    solve_env_steps: int = typer.Option(200_000, help="Env-step budget of each train-to-solve run."),
+    json_out: Path = typer.Option(None, "--json", help="Write the result here as JSON."),
+) -> None:
+    """TQC updates/s against sb3-contrib's TQC configured identically, and env steps to solve."""
+    from dexray.cluster.bench import bench_tqc, write_result
+
+    if net not in ("seed", "small"):
+        raise UserError(f"--net must be 'seed' or 'small', not {net!r}")
+    env_id = "dexray/Pendubot-v0" if env == "pendubot" else env
+    write_result(bench_tqc(env_id, quick=quick, net=net, solve_env_steps=solve_env_steps), json_out)
 
 
 def main() -> None:
-    app()
+    """Entry point: user mistakes end in one line on stderr and exit status 2."""
+    try:
+        app()
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
