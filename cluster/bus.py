@@ -187,6 +187,7 @@ class Inbox(Generic[M]):
     key (a replayed, duplicated or reordered message must never be applied). Gaps in seq are counted
     as ``lost``. ``on_message(msg, recv_ns)`` runs for each accepted message; its exceptions are
     counted as ``handler_errors`` (first one kept in ``first_error``) so the node loop keeps going.
+    A restarted publisher numbers from 0 again, so it needs a fresh Inbox on the receiving side.
     """
 
     def __init__(self, codec: Codec[M], on_message: Callable[[M, int], None] | None = None) -> None:

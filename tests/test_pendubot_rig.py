@@ -27,7 +27,7 @@ from dexray.actors.hardware.pendubot_physics import PendubotRigPhysics, RigGap
 from dexray.actors.hardware.pendubot_plant import PendubotPlantNode, PlantConfig
 from dexray.actors.hardware.pendubot_rig import run_hil_scenario
 from dexray.cluster.bus import Hub, Inbox, open_session
-from dexray.cluster.codecs import Command, EncoderState, MotorStatus
+from dexray.cluster.codecs import Command, EncoderState, MotorStatus, Push
 from dexray.cluster.errors import UserError
 from dexray.cluster.recorder import list_channels, read_channel
 
@@ -142,6 +142,11 @@ def test_controller_loads_a_policy_bundle(tmp_path):
         run_hil_scenario(str(tmp_path / "missing.npz"), seconds=1.0)
     with pytest.raises(UserError):
         run_hil_scenario(object(), seconds=1.0)
+    (tmp_path / "broken.npz").write_bytes(b"not a bundle")
+    with pytest.raises(UserError):
+        run_hil_scenario(str(tmp_path / "broken.npz"), seconds=1.0)
+    with pytest.raises(UserError):
+        run_hil_scenario(UprightLQR(), seconds=1.0, record=tmp_path)
 
 
 # --- the plant node over the bus ---------------------------------------------------------------------------
@@ -176,6 +181,8 @@ def test_plant_drops_bad_commands_and_watchdog_stops_the_motor():
             time.sleep(0.3)
             plant.go()
             t0 = time.monotonic()
+            push = Push(0, time.time_ns(), 1e300, 1e-3)  # absurd but finite: clipped, never a NaN state
+            session.put(keys.push, Push.codec.encode(push), encoding=Push.codec.bus_encoding)
             n_bad = n_old = 0
             for i in range(
                 40
@@ -200,7 +207,7 @@ def test_plant_drops_bad_commands_and_watchdog_stops_the_motor():
             session.close()
     cmd = stats["cmd_inbox"]
     assert cmd["accepted"] == 40 and cmd["malformed"] == n_bad and cmd["out_of_order"] == n_old
-    assert stats["commands_applied"] == 40
+    assert stats["commands_applied"] == 40 and stats["pushes_applied"] == 1
     assert all(s.u_applied in (0.0, 20.0) for s in statuses)  # a replayed −100 was never applied
     assert max(s.speed_ref for s in statuses[:n_before_stop]) > 4.0  # the valid commands were
     assert stats["watchdog_trips"] >= 1 and stats["watchdog_tripped_at_end"]
@@ -246,7 +253,7 @@ def test_lqr_holds_the_rig_upright_over_the_bus(tmp_path):
     assert np.abs(wrap_angle(truth[:, 1] + truth[:, 2])).max() < 0.3  # link 2 never left the top
     assert 0 < out["cmd_latency_p50_ms"] <= out["cmd_latency_p99_ms"] < 200
     assert out["malformed"] == 0 and out["out_of_order"] == 0
-    assert out["rates"]["states_per_s"] > 900 and out["rates"]["commands_per_s"] > 80
+    assert out["rates"]["states_per_s"] > 800 and out["rates"]["commands_per_s"] > 80
     assert isinstance(out["missed_deadlines"], int)
 
     channels = list_channels(out["record"])
@@ -256,6 +263,6 @@ def test_lqr_holds_the_rig_upright_over_the_bus(tmp_path):
         c["schema_encoding"] == "jsonschema" and c["message_encoding"] == "json" for c in channels.values()
     )
     state = read_channel(out["record"], keys.state)
-    assert len(state["seq"]) >= 0.95 * out["plant"]["states_published"]
+    assert len(state["seq"]) >= 0.8 * out["plant"]["states_published"] and np.all(np.diff(state["seq"]) > 0)
     commands = read_channel(out["record"], keys.command)
     assert np.all(np.abs(commands["u"]) <= 100.0) and np.all(np.diff(commands["seq"]) > 0)

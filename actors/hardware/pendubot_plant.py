@@ -44,6 +44,7 @@ class PlantConfig:
     duration_s: float | None = None  # stop by itself after this long; None: run until stopped
     truth_every: int = 10  # keep every n-th true state in the statistics
     max_backlog_s: float = 0.1  # further behind than this, the schedule is reset (counted as a stall)
+    push_limit_nm: float = 1.0  # a push request is clipped to this torque and to 1 s
 
 
 def _percentiles(values, qs=(50, 99)) -> list[float]:
@@ -101,8 +102,9 @@ class PendubotPlantNode:
         status_now = k % self.status_every == 0
         pushed = self.push_in.take()
         if pushed is not None:
-            self.push_torque = pushed[0].torque_nm
-            self.push_end = k + max(1, round(pushed[0].duration_s / self.dt))
+            limit = cfg.push_limit_nm
+            self.push_torque = min(max(pushed[0].torque_nm, -limit), limit)
+            self.push_end = k + max(1, round(min(max(pushed[0].duration_s, 0.0), 1.0) / self.dt))
             self.pushes += 1
         got = self.cmd_in.take()
         if got is not None:
@@ -182,6 +184,7 @@ class PendubotPlantNode:
             "lateness_p50_us": _percentiles(late_us)[0],
             "lateness_p99_us": _percentiles(late_us)[1],
             "lateness_max_us": float(late_us.max()) if steps else math.nan,
+            "lateness_std_us": float(late_us.std()) if steps else math.nan,
             "cmd_latency_p50_ms": p50,
             "cmd_latency_p99_ms": p99,
             "cmd_latency_ms": lat_ms,

@@ -19,7 +19,11 @@ from typing import Any
 import numpy as np
 
 from dexray.actors.hardware.node_process import NodeProcess
-from dexray.actors.hardware.pendubot_controller import ControllerConfig, PendubotControllerNode
+from dexray.actors.hardware.pendubot_controller import (
+    ControllerConfig,
+    PendubotControllerNode,
+    load_controller,
+)
 from dexray.actors.hardware.pendubot_keys import PendubotKeys
 from dexray.actors.hardware.pendubot_metrics import Timeline, scenario_metrics
 from dexray.actors.hardware.pendubot_physics import RigGap
@@ -74,10 +78,14 @@ def _operator(session, keys: PendubotKeys, timeline: Timeline, t0_ns: int, secon
     return pushes
 
 
-def _check_controller(controller_or_policy_path: Any) -> None:
+def _check_inputs(controller_or_policy_path: Any, record) -> None:
+    """Fail fast, in the caller's process, on what the user can fix."""
+    if record is not None and Path(record).is_dir():
+        raise UserError(f"record path {record} is a directory; give a file name such as run.mcap")
     if isinstance(controller_or_policy_path, str | os.PathLike):
         if not Path(controller_or_policy_path).is_file():
             raise UserError(f"no policy bundle at {controller_or_policy_path}")
+        load_controller(controller_or_policy_path)  # a malformed bundle: UserError here, not a crash there
     elif not (callable(controller_or_policy_path) and hasattr(controller_or_policy_path, "reset")):
         raise UserError("a controller needs reset(n) and __call__(x, target); or pass a PolicyBundle path")
 
@@ -100,9 +108,11 @@ def run_hil_scenario(
     Metrics: ``swingup_time_s``, ``hold_error_rad`` (θ1 and θ1+θ2), ``hold_error_by_target``,
     ``recovered``, ``cmd_latency_p50_ms``/``p99`` (state sampled → command applied at the plant),
     ``missed_deadlines`` (plant ticks more than one period late), jitter, malformed/dropped
-    counts, ``watchdog_trips``, and the raw node statistics under ``plant`` and ``controller``.
+    counts, ``watchdog_trips``, the raw node statistics under ``plant`` and ``controller``, and two
+    arrays for plots: ``measured`` ``[n, 5]`` (t, θ1, θ2, θ̇1, θ̇2 as the operator station received them)
+    and ``truth`` (the plant's true state every ``PlantConfig.truth_every`` steps, same columns).
     """
-    _check_controller(controller_or_policy_path)
+    _check_inputs(controller_or_policy_path, record)
     timeline = timeline or Timeline()
     seconds = float(timeline.end_s if seconds is None else seconds)
     if seconds <= 0:
@@ -168,7 +178,9 @@ def _summarise(log, t0_ns, timeline, seconds, plant, ctrl, states, status, pushe
         "missed_deadlines": plant["missed_deadlines"],
         "plant_steps": plant["steps"],
         "plant_stalls": plant["stalls"],
+        "plant_lateness_p50_us": plant["lateness_p50_us"],
         "plant_lateness_p99_us": plant["lateness_p99_us"],
+        "plant_jitter_std_us": plant["lateness_std_us"],
         "plant_lateness_max_us": plant["lateness_max_us"],
         "cmd_interval_std_ms": plant["cmd_interval_std_ms"],
         "controller_missed_cycles": ctrl["missed_cycles"],
