@@ -1,0 +1,106 @@
+"""The on-policy training driver (PPO): sync weights → every worker samples T steps → one update.
+
+The learner runs in the driver process (PPO's update is short and needs every batch at once);
+workers run as Ray actors, so sampling spreads over the cluster. A worker that dies is restarted
+by Ray and that iteration simply uses the batches that arrived.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import ray
+import torch
+
+from dexray.actors.rollout import PolicySpec, TrajectoryBatch, make_vector_env, remote_rollout_worker
+from dexray.learners.ppo import PPO, PPOConfig
+
+
+@dataclass
+class OnPolicyConfig:
+    num_workers: int = 2
+    envs_per_worker: int = 16
+    steps_per_iteration: int = 64  # T per env between updates
+    iterations: int = 200
+    worker_cpus: float = 1.0
+    seed: int = 0
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+
+def concat_batches(batches: list[TrajectoryBatch]) -> TrajectoryBatch:
+    """Join worker batches along the env axis: ``[T, N1] + [T, N2] → [T, N1 + N2]``."""
+
+    def cat(arrays):
+        return np.concatenate(arrays, axis=1)
+
+    first = batches[0]
+    return TrajectoryBatch(
+        obs=cat([b.obs for b in batches]),
+        actions=cat([b.actions for b in batches]),
+        rewards=cat([b.rewards for b in batches]),
+        next_obs=cat([b.next_obs for b in batches]),
+        terminated=cat([b.terminated for b in batches]),
+        truncated=cat([b.truncated for b in batches]),
+        extras={k: cat([b.extras[k] for b in batches]) for k in first.extras},
+        episodes={
+            k: np.concatenate([b.episodes.get(k, np.zeros(0)) for b in batches]) for k in first.episodes
+        },
+        policy_version=min(b.policy_version for b in batches),
+    )
+
+
+def train_onpolicy(
+    cfg: OnPolicyConfig,
+    env_id: str,
+    env_kwargs: dict,
+    *,
+    logger=None,
+    bar=None,
+    on_iteration: Callable[[int, dict], None] | None = None,
+) -> tuple[PPO, list[dict]]:
+    torch.set_num_threads(1)
+    probe = make_vector_env(env_id, 1, seed=cfg.seed, env_kwargs=env_kwargs)
+    obs_dim = int(np.prod(probe.single_observation_space.shape))
+    act_dim = int(np.prod(probe.single_action_space.shape))
+    probe.close()
+    ppo = PPO(obs_dim, act_dim, cfg.ppo, seed=cfg.seed)
+    spec = PolicySpec(kind="gaussian_ac", hidden=list(cfg.ppo.hidden))
+    cls = remote_rollout_worker(num_cpus=cfg.worker_cpus)
+    workers = [
+        cls.options(scheduling_strategy="SPREAD").remote(
+            env_id, cfg.envs_per_worker, spec, seed=cfg.seed, worker_index=i, env_kwargs=env_kwargs
+        )
+        for i in range(cfg.num_workers)
+    ]
+    history, env_steps = [], 0
+    for it in range(cfg.iterations):
+        weights_ref = ray.put(ppo.get_weights())
+        refs = []
+        for w in workers:
+            w.set_weights.remote(weights_ref, it)
+            refs.append(w.sample.remote(cfg.steps_per_iteration))
+        batches = []
+        for ref in refs:
+            try:
+                batches.append(ray.get(ref))
+            except ray.exceptions.RayActorError:
+                continue  # restarted by Ray; it gets the weights again next iteration
+        if not batches:
+            continue
+        batch = concat_batches(batches)
+        env_steps += batch.env_steps
+        row = {"env_steps": env_steps, **{f"train/{k}": v for k, v in ppo.update(batch).items()}}
+        if len(batch.episodes.get("return", [])):
+            row["episode/return_mean"] = float(batch.episodes["return"].mean())
+        history.append(row)
+        if logger is not None:
+            logger.log(env_steps, **row)
+        if bar is not None:
+            bar.advance(1, ret=row.get("episode/return_mean", float("nan")))
+        if on_iteration is not None:
+            on_iteration(it, row)
+    for w in workers:
+        ray.kill(w)
+    return ppo, history
