@@ -77,8 +77,14 @@ def make_vector_env(
         importlib.import_module(module)
     env_kwargs = dict(env_kwargs or {})
     spec = gym.spec(env_id)
-    if spec.vector_entry_point is not None:
-        env = gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point", **env_kwargs)
+    if spec.vector_entry_point is not None:  # dexray's batched envs take the autoreset mode as a kwarg
+        env = gym.make_vec(
+            env_id,
+            num_envs,
+            vectorization_mode="vector_entry_point",
+            autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+            **env_kwargs,
+        )
     else:
         env = gym.make_vec(
             env_id,

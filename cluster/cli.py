@@ -28,8 +28,10 @@ app.add_typer(bench_app, name="bench")
 
 def _register_subapps() -> None:
     from dexray.cluster.cluster_cli import app as cluster_app
+    from dexray.cluster.pendubot_cli import app as pendubot_app
 
     app.add_typer(cluster_app, name="cluster", help="A local two-core Ray head: up, down, status.")
+    app.add_typer(pendubot_app, name="pendubot")
 
 
 _register_subapps()

@@ -116,8 +116,9 @@ def test_scenario_metrics_on_a_synthetic_run():
     x[fallen, 1] += 2.0  # knocked over by the push, back up at 7.2 s
     m = scenario_metrics(t, x, tl, 9.0)
     assert m["swingup_time_s"] == pytest.approx(1.5, abs=0.002)
-    assert m["hold_error_rad"]["theta1"] == pytest.approx(0.02, abs=1e-6)
-    assert m["hold_error_rad"]["theta1_plus_theta2"] == pytest.approx(0.01, abs=1e-6)
+    assert m["hold_error_theta1_rad"] == pytest.approx(0.02, abs=1e-6)
+    assert m["hold_error_theta1_plus_theta2_rad"] == pytest.approx(0.01, abs=1e-6)
+    assert m["hold_error_rad"] == pytest.approx(0.02, abs=1e-6)
     assert [p["target_deg"] for p in m["hold_error_by_target"]] == [0.0, -30.0]
     assert m["hold_error_by_target"][1]["end_s"] == 6.0  # scoring stops at the push
     assert m["recovered"] and m["recovery_time_s"] == pytest.approx(1.2, abs=0.002)

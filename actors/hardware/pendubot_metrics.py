@@ -2,7 +2,8 @@
 
 "Up" means both |θ1 − τ| and |θ1 + θ2| (link 2's angle from vertical) are under a tolerance, angles
 wrapped. A target is *reached* when the state stays up for ``hold_s`` without a break; hold errors
-are means of |θ1 − τ| and |θ1 + θ2| over each target's window after a settling time.
+are means of |θ1 − τ| and |θ1 + θ2| over each target's window after a settling time; the headline
+``hold_error_rad`` is the larger of the two.
 """
 
 from __future__ import annotations
@@ -104,12 +105,13 @@ def scenario_metrics(t: np.ndarray, x: np.ndarray, timeline: Timeline, end_s: fl
         last = _runs(up)[-1] if up.any() else None
         if last is not None and last[1] == len(t) and end_s - max(t[last[0]], push) >= tl.hold_s:
             recovered, recovery_time = True, float(max(0.0, t[last[0]] - push))
+    mean1, mean12 = (sum1 / count, sum12 / count) if count else (math.nan, math.nan)
     return {
         "swingup_time_s": swingup,
-        "hold_error_rad": {
-            "theta1": float(sum1 / count) if count else math.nan,
-            "theta1_plus_theta2": float(sum12 / count) if count else math.nan,
-        },
+        # the headline number: the worse of the two mean errors (link 1 to τ, link 2 to vertical)
+        "hold_error_rad": max(mean1, mean12) if count else math.nan,
+        "hold_error_theta1_rad": mean1 if count else math.nan,
+        "hold_error_theta1_plus_theta2_rad": mean12 if count else math.nan,
         "hold_error_by_target": phases,
         "recovered": recovered,
         "recovery_time_s": recovery_time,

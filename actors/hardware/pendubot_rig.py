@@ -105,7 +105,7 @@ def run_hil_scenario(
 ) -> dict:
     """Run the HIL scenario for ``seconds`` (default: the timeline's end) and return its metrics.
 
-    Metrics: ``swingup_time_s``, ``hold_error_rad`` (θ1 and θ1+θ2), ``hold_error_by_target``,
+    Metrics: ``swingup_time_s``, ``hold_error_rad`` (the worse of θ1 and θ1+θ2), ``hold_error_by_target``,
     ``recovered``, ``cmd_latency_p50_ms``/``p99`` (state sampled → command applied at the plant),
     ``missed_deadlines`` (plant ticks more than one period late), jitter, malformed/dropped
     counts, ``watchdog_trips``, the raw node statistics under ``plant`` and ``controller``, and two

@@ -1,0 +1,116 @@
+"""`dexray pendubot ...`: train, evaluate, run on the simulated rig, and score on the leaderboard."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from dexray.cluster.errors import UserError
+
+app = typer.Typer(
+    help="The pendubot pipeline: TQC in sim → controller on a Zenoh-linked simulated rig → MCAP."
+)
+
+SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "pendubot_tqc.npz"
+
+
+def _controller(spec: str, plant: str = "accel"):
+    """'energy-lqr' (the model-based baseline) or a PolicyBundle path."""
+    if spec == "energy-lqr":
+        from dexray.planners.pendubot_control import EnergyLQRAccel, EnergyLQRTorque
+
+        return EnergyLQRAccel() if plant == "accel" else EnergyLQRTorque()
+    from dexray.learners.bundle import PolicyBundle
+
+    return PolicyBundle.load(spec).controller()
+
+
+@app.command()
+def train(
+    config: Path = typer.Option(None, "--config", help="YAML file overriding the defaults."),
+    set_: list[str] = typer.Option(
+        [], "--set", help="Override one key, e.g. --set train.total_env_steps=50000."
+    ),
+    resume: Path = typer.Option(None, "--resume", help="Continue the run in this run directory."),
+    plant: str = typer.Option(
+        None, "--plant", help="accel (the seed's rig) or c1-torque (double_pendulum C.1)."
+    ),
+    run_root: Path = typer.Option(Path("runs"), "--run-root", help="Where run directories are created."),
+    export: Path = typer.Option(None, "--export", help="Also copy the trained policy bundle here."),
+    max_minutes: float = typer.Option(None, "--max-minutes", help="Stop (and checkpoint) after this long."),
+    address: str = typer.Option(None, "--address", help="Ray cluster; default RAY_ADDRESS, else embedded."),
+) -> None:
+    """Train a TQC pendubot policy with rollout workers on the cluster; export a PolicyBundle."""
+    import shutil
+
+    from dexray.cluster.config import load_config
+    from dexray.cluster.pendubot import PendubotTrainConfig
+    from dexray.cluster.pendubot import train as run_training
+
+    overrides = list(set_) + ([f"env.plant={plant}"] if plant else [])
+    if resume is not None:
+        config = config or Path(resume) / "config.yaml"
+        if not Path(config).is_file():
+            raise UserError(f"{resume} is not a pendubot run directory (no config.yaml)")
+    cfg = load_config(PendubotTrainConfig, config, overrides)
+    run, path = run_training(
+        cfg,
+        run_root=str(run_root),
+        resume=str(resume) if resume else None,
+        address=address,
+        max_seconds=max_minutes * 60 if max_minutes else None,
+    )
+    if export is not None:
+        export.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(path, export)
+    print(f"run directory: {run.path}\npolicy: {path}\nreport: {run.report_path}")
+
+
+@app.command("eval")
+def eval_cmd(
+    policy: str = typer.Option(str(SHIPPED), "--policy", help="A PolicyBundle path, or 'energy-lqr'."),
+    plot: Path = typer.Option(None, "--plot", help="Write angle/torque traces here (PNG)."),
+) -> None:
+    """Swing-up from hanging to each target on the nominal analytic plant; prints JSON metrics."""
+    from dexray.cluster.pendubot import evaluate_accel, plot_evaluation_traces
+
+    controller = _controller(policy)
+    print(json.dumps(evaluate_accel(controller), indent=2))
+    if plot is not None:
+        plot_evaluation_traces(controller, plot)
+        print(f"plot: {plot}")
+
+
+@app.command()
+def hil(
+    policy: str = typer.Option(str(SHIPPED), "--policy", help="A PolicyBundle path, or 'energy-lqr'."),
+    seconds: float = typer.Option(None, "--seconds", help="Run length (default: the scenario's, 23 s)."),
+    record: Path = typer.Option(None, "--record", help="Write every bus channel to this MCAP file."),
+    json_out: Path = typer.Option(None, "--json", help="Write the metrics here as JSON."),
+    rate_hz: float = typer.Option(1000.0, "--rate", help="Plant rate in Hz (LW-RCP: up to 2000)."),
+    ideal: bool = typer.Option(False, "--ideal", help="No sim-to-real gap (θ̈1 = u exactly, exact sensing)."),
+    plot: Path = typer.Option(None, "--plot", help="Write θ1/θ2/u traces from the recording (PNG)."),
+    seed: int = typer.Option(0, "--seed"),
+) -> None:
+    """Run the rig scenario: swing-up → 0 → −30° → +30° → 0 → push → recovery, over Zenoh."""
+    from dexray.actors.hardware.pendubot_rig import RigGap, run_hil_scenario
+    from dexray.cluster.rundir import atomic_write_text
+
+    if plot is not None and record is None:
+        raise UserError("--plot reads the recording: give --record OUT.mcap as well")
+    target = policy if policy == "energy-lqr" else str(policy)
+    controller = _controller(target) if policy == "energy-lqr" else target
+    metrics = run_hil_scenario(
+        controller, seconds, record, rate_hz=rate_hz, gap=RigGap.ideal() if ideal else RigGap(), seed=seed
+    )
+    text = json.dumps(metrics, indent=2, default=float)
+    if json_out is not None:
+        atomic_write_text(json_out, text + "\n")
+    print(text)
+    if plot is not None:
+        from dexray.actors.hardware.pendubot_plots import plot_hil_recording
+
+        plot_hil_recording(record, plot)
+        print(f"plot: {plot}")
