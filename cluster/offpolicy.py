@@ -177,11 +177,10 @@ def train_offpolicy(
         if logger is not None:
             logger.log(state.env_steps, **row)
         if bar is not None:
-            bar.advance(
-                new_steps,
-                ret=row.get("episode/return_mean", float("nan")),
-                ups=metrics.get("updates_per_s", 0.0),
-            )
+            shown = {"ret": row["episode/return_mean"]} if "episode/return_mean" in row else {}
+            if "eval/hold_error_rad" in row:
+                shown["hold_err"] = row["eval/hold_error_rad"]
+            bar.advance(new_steps, ups=metrics.get("updates_per_s", 0.0), **shown)
         if on_iteration is not None:
             on_iteration(state, workers)
         if time.monotonic() - last_checkpoint > cfg.checkpoint_every_s:
