@@ -97,6 +97,18 @@ def bench_tqc_cmd(
     write_result(bench_tqc(env_id, quick=quick, net=net, solve_env_steps=solve_env_steps), json_out)
 
 
+@app.command()
+def quickstart(
+    run_root: Path = typer.Option(Path("runs"), "--run-root", help="Where the run directory is created."),
+    train_steps: int = typer.Option(30_000, "--train-steps", help="Env steps of the short training."),
+    address: str = ADDRESS,
+) -> None:
+    """The main job: short TQC training, the shipped pendubot policy on the Zenoh rig, MCAP, plots, report."""
+    from dexray.cluster.quickstart import quickstart as run_quickstart
+
+    run_quickstart(str(run_root), train_steps, address)
+
+
 def main() -> None:
     """Entry point: user mistakes end in one line on stderr and exit status 2."""
     try:

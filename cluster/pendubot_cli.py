@@ -95,6 +95,7 @@ def hil(
     seed: int = typer.Option(0, "--seed"),
 ) -> None:
     """Run the rig scenario: swing-up → 0 → −30° → +30° → 0 → push → recovery, over Zenoh."""
+    from dexray.actors.hardware.pendubot_metrics import metrics_json
     from dexray.actors.hardware.pendubot_rig import RigGap, run_hil_scenario
     from dexray.cluster.rundir import atomic_write_text
 
@@ -105,7 +106,7 @@ def hil(
     metrics = run_hil_scenario(
         controller, seconds, record, rate_hz=rate_hz, gap=RigGap.ideal() if ideal else RigGap(), seed=seed
     )
-    text = json.dumps(metrics, indent=2, default=float)
+    text = metrics_json(metrics)
     if json_out is not None:
         atomic_write_text(json_out, text + "\n")
     print(text)

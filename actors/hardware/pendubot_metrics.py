@@ -117,3 +117,21 @@ def scenario_metrics(t: np.ndarray, x: np.ndarray, timeline: Timeline, end_s: fl
         "recovery_time_s": recovery_time,
         "push_peak_error_rad": push_peak,
     }
+
+
+def metrics_json(metrics: dict) -> str:
+    """The metrics as JSON, without the raw trajectories (``measured``/``truth`` arrays live in the MCAP)."""
+    import json
+
+    def plain(value):
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items() if not isinstance(v, np.ndarray)}
+        if isinstance(value, list | tuple):
+            return [plain(v) for v in value]
+        if isinstance(value, np.generic):
+            return value.item()
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        return value
+
+    return json.dumps(plain(metrics), indent=2, default=str)
