@@ -1,0 +1,59 @@
+"""Energy + LQR baselines swing up and hold in the analytic sims (acceleration plant: all three targets)."""
+
+import numpy as np
+
+from dexray.actors.envs.pendubot import PendubotVecEnv
+from dexray.actors.envs.pendubot_dynamics import TorqueParams, target_state, torque_derivative
+from dexray.planners.pendubot_control import EnergyLQRAccel, EnergyLQRTorque, linearise, state_error
+
+TARGETS = np.array([-np.pi / 6, 0.0, np.pi / 6])
+
+
+def _run_env(controller, env, target, steps, schedule=None):
+    """Drive a vec env with the controller on the true state; returns per-step angle errors [T, n]."""
+    errors = []
+    controller.reset(env.num_envs)
+    for k in range(steps):
+        if schedule and k in schedule:
+            target = np.full(env.num_envs, schedule[k])
+            env.set_target(target)
+        u = controller(env.state, target)
+        _, _, term, _, _ = env.step(u[:, None])
+        assert not term.any()
+        e = state_error(env.state, target)
+        errors.append(np.hypot(e[:, 0], e[:, 1]))
+    return np.array(errors)
+
+
+def test_accel_baseline_swings_up_and_holds_all_targets():
+    m = 2  # two noisy hanging starts per target
+    target = np.repeat(TARGETS, m)
+    env = PendubotVecEnv(len(target), reset_noise=0.05, max_episode_steps=1000)
+    env.reset(seed=0, options={"target": target})
+    err = _run_env(EnergyLQRAccel(), env, target, 1000)
+    at_goal = err < 0.1
+    last_off = np.where(~at_goal.all(0), 1000 - np.argmax(~at_goal[::-1], axis=0), 0)
+    swingup_time = last_off * 0.01
+    assert at_goal[-1].all()
+    assert swingup_time.max() < 4.0, swingup_time
+    assert err[-200:].mean(0).max() < 1e-3  # hold error over the last 2 s
+
+
+def test_accel_baseline_transitions_between_targets_online():
+    env = PendubotVecEnv(1, max_episode_steps=2000)
+    env.reset(seed=1, options={"target": 0.0})
+    err = _run_env(EnergyLQRAccel(), env, np.zeros(1), 1500, {500: -np.pi / 6, 1000: np.pi / 6})
+    for start in (500, 1000):
+        assert err[start + 1] > 0.3  # the target really moved
+        assert err[start + 200 : start + 500].max() < 0.02  # settled within 2 s
+
+
+def test_torque_baseline_lqr_stabilises_upright():
+    A, B = linearise(torque_derivative, TorqueParams(), target_state(0.0))
+    assert np.linalg.eigvals(A).real.max() > 1.0  # open-loop unstable
+    c = EnergyLQRTorque()
+    K, _ = c.lqr(0.0)
+    assert np.linalg.eigvals(A - B @ K).real.max() < 0.0  # the discrete gain also stabilises the ODE
+    c.reset(2)
+    u = c(np.array([[0.05, -0.05, 0.0, 0.0], [np.pi, 0.0, 0.0, 0.0]]), np.zeros(2))
+    assert c.balancing.tolist() == [True, False] and np.abs(u).max() <= 6.0
