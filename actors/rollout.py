@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from dexray.cluster.errors import UserError
 from dexray.learners.networks import build_policy
 
 
@@ -76,7 +77,10 @@ def make_vector_env(
         module, env_id = env_id.split(":", 1)
         importlib.import_module(module)
     env_kwargs = dict(env_kwargs or {})
-    spec = gym.spec(env_id)
+    try:
+        spec = gym.spec(env_id)
+    except gym.error.Error as exc:
+        raise UserError(f"unknown env id {env_id!r}: {exc}") from None
     if spec.vector_entry_point is not None:  # dexray's batched envs take the autoreset mode as a kwarg
         env = gym.make_vec(
             env_id,

@@ -68,6 +68,7 @@ def bench_rollout(
     torch.set_num_threads(1)
     import dexray.actors.envs  # noqa: F401
 
+    make_vector_env(env_id, 1, seed=0).close()  # validates the id (a UserError) before anything runs
     single = gym.make(env_id)
     obs_dim = int(np.prod(single.observation_space.shape))
     act_dim = int(np.prod(single.action_space.shape))
