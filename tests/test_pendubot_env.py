@@ -8,14 +8,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import dexray.actors.envs  # noqa: F401  (registers the envs)
+from dexray.actors.envs import register_envs
 from dexray.actors.envs.pendubot import (
     DomainRandomization,
     PendubotEnv,
     PendubotTorqueEnv,
     PendubotTorqueVecEnv,
     PendubotVecEnv,
-    register_envs,
 )
 from dexray.actors.envs.pendubot_dynamics import (
     AccelParams,

@@ -62,6 +62,20 @@ def test_simulator_delay_and_torque_response_semantics():
     assert np.all(res.u[:, :, 1] == 0.0)  # joint 2 passive
 
 
+def test_held_controller_and_declared_rates():
+    inner = _Recorder()
+    held = lb.HeldController(inner, every=5)
+    res = lb.simulate(held, 2, t_final=0.02)
+    assert len(inner.seen) == 2 and np.all(res.u_con == 1.0)  # 10 leaderboard steps, 2 policy updates
+    inner.control_hz = 100.0
+    assert lb._control_hz(inner) == 100.0
+
+    class Bundled:
+        bundle = type("B", (), {"meta": {"control_hz": 50}})()
+
+    assert lb._control_hz(Bundled()) == 50.0 and lb._control_hz(_Recorder()) is None
+
+
 def test_perturbation_pulses_follow_the_published_generator():
     mu, sigma, amp = lb._random_pulses(200, np.random.default_rng(0))
     flat = np.sort(mu.reshape(200, -1), axis=1)

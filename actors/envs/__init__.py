@@ -1,5 +1,27 @@
-"""Gymnasium envs hosted by rollout workers; importing this package registers them (idempotently)."""
+"""Gymnasium envs hosted by rollout workers; importing this package registers them.
 
-from dexray.actors.envs.pendubot import register_envs as _register_pendubot
+Entry points are strings, so registering imports nothing heavy: MuJoCo and the env modules load on first
+``gym.make`` / ``gym.make_vec``. Registration is idempotent.
+"""
 
-_register_pendubot()
+import gymnasium as gym
+
+_ENVS = (
+    ("dexray/Pendubot-v0", "pendubot:PendubotEnv", "pendubot:PendubotVecEnv"),
+    ("dexray/PendubotTorque-v0", "pendubot:PendubotTorqueEnv", "pendubot:PendubotTorqueVecEnv"),
+)
+
+
+def register_envs() -> None:
+    """Register dexray's envs (with their batched vector entry points) unless already registered."""
+    for env_id, single, vector in _ENVS:
+        if env_id not in gym.registry:
+            gym.register(
+                id=env_id,
+                entry_point=f"{__name__}.{single}",
+                vector_entry_point=f"{__name__}.{vector}",
+                max_episode_steps=1000,
+            )
+
+
+register_envs()

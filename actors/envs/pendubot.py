@@ -677,19 +677,3 @@ class PendubotTorqueVecEnv(PendubotVecEnv):
     """N PendubotTorque-v0 envs as one numpy batch (see PendubotVecEnv)."""
 
     _kind = "torque"
-
-
-def register_envs() -> None:
-    """Register both envs with their vector entry points; safe to call more than once."""
-    for env_id, single, vector in (
-        ("dexray/Pendubot-v0", "PendubotEnv", "PendubotVecEnv"),
-        ("dexray/PendubotTorque-v0", "PendubotTorqueEnv", "PendubotTorqueVecEnv"),
-    ):
-        if env_id in gym.registry:
-            continue
-        gym.register(
-            id=env_id,
-            entry_point=f"dexray.actors.envs.pendubot:{single}",
-            vector_entry_point=f"dexray.actors.envs.pendubot:{vector}",
-            max_episode_steps=1000,
-        )
