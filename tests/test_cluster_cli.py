@@ -121,12 +121,25 @@ def test_up_submit_status_down_spares_other_ray(tmp_path, other_head, monkeypatc
         assert "dexray-job-ok 2.0" in sub.stdout
         assert "succeeded" in sub.stdout + sub.stderr
 
+        # A dexray pipeline command as the entrypoint: its rollout workers run on this cluster.
+        bench = subprocess.run(
+            [str(BIN / "ray"), "job", "submit", "--address", state.dashboard_url, "--", "dexray", "bench"]
+            + ["rollout", "--env", "pendubot", "--seconds", "0.5", "--num-envs", "4"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+        assert bench.returncode == 0, bench.stdout[-3000:] + bench.stderr[-3000:]
+        assert '"ratio_workers_over_plain"' in bench.stdout
+
         from ray.job_submission import JobStatus, JobSubmissionClient
 
         client = JobSubmissionClient(state.dashboard_url)
-        (info,) = client.list_jobs()
-        assert info.status == JobStatus.SUCCEEDED
-        assert "dexray-job-ok" in client.get_job_logs(info.submission_id)
+        infos = sorted(client.list_jobs(), key=lambda i: i.start_time)
+        assert [i.status for i in infos] == [JobStatus.SUCCEEDED] * 2
+        assert "dexray-job-ok" in client.get_job_logs(infos[0].submission_id)
+        assert '"workers_steps_per_s"' in client.get_job_logs(infos[1].submission_id)
 
         _wait_ready(other_head)
         other_before = _session_pids(other_head.pid)
