@@ -115,3 +115,45 @@ def hil(
 
         plot_hil_recording(record, plot)
         print(f"plot: {plot}")
+
+
+@app.command()
+def score(
+    controller: str = typer.Option(
+        "energy-lqr", "--controller", help="'energy-lqr' or a C.1 PolicyBundle path."
+    ),
+    quick: bool = typer.Option(False, "--quick", help="A reduced robustness battery (indicative only)."),
+    json_out: Path = typer.Option(None, "--json", help="Write all scores here as JSON."),
+    table: Path = typer.Option(None, "--table", help="Write the leaderboard table here (markdown)."),
+    plot: Path = typer.Option(None, "--plot", help="Write the nominal run's time series here (PNG)."),
+    seed: int = typer.Option(0, "--seed"),
+) -> None:
+    """RealAIGym leaderboard criteria, v1/v2 scores and the robustness battery on the C.1 torque plant."""
+    from dexray.actors.envs.pendubot_leaderboard import (
+        DT,
+        HeldController,
+        leaderboard,
+        leaderboard_table,
+        plot_timeseries,
+    )
+    from dexray.cluster.rundir import atomic_write_text
+
+    name = "dexray energy+LQR"
+    ctrl = _controller(controller, plant="c1-torque")
+    if controller != "energy-lqr":
+        bundle = ctrl.bundle
+        if bundle.meta.get("plant") != "c1-torque":
+            raise UserError(f"{controller} was trained on plant {bundle.meta.get('plant')!r}, not c1-torque")
+        ctrl = HeldController(ctrl, max(1, round(1.0 / (bundle.meta.get("control_hz", 100) * DT))))
+        name = f"dexray {bundle.meta.get('algorithm', 'policy').upper()}"
+    result = leaderboard(ctrl, quick=quick, seed=seed)
+    text = leaderboard_table(result, name=name)
+    print(text)
+    if table is not None:
+        atomic_write_text(table, text + "\n")
+    if plot is not None:
+        tr = result["sim"]["trajectory"]
+        plot_timeseries(tr["t"], tr["x"], tr["u"], plot, f"{name} on C.1 (leaderboard simulation)")
+    if json_out is not None:
+        out = {**result, "sim": {k: v for k, v in result["sim"].items() if k != "trajectory"}}
+        atomic_write_text(json_out, json.dumps(out, indent=2, default=float) + "\n")
