@@ -18,10 +18,6 @@ Angles here are dexray's (θ1 from the upward vertical, hanging at θ1 = π); do
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import sys
 import time
 from dataclasses import dataclass, replace
 
@@ -478,30 +474,3 @@ def plot_timeseries(t, x, u, path, title: str | None = None, limit: float | None
     if title:
         ax[0].set_title(title)
     fig.savefig(path, dpi=100)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m dexray.actors.envs.pendubot_leaderboard [--quick]``: score the energy+LQR baseline."""
-    from dexray.planners.pendubot_control import EnergyLQRTorque
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer values per robustness test")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--json", help="write the scores to this file")
-    ap.add_argument("--plot", help="write the simulation run's time series to this PNG")
-    args = ap.parse_args(argv)
-    result = leaderboard(EnergyLQRTorque(), quick=args.quick, seed=args.seed)
-    print(leaderboard_table(result))
-    if args.plot:
-        tr = result["sim"]["trajectory"]
-        plot_timeseries(tr["t"], tr["x"], tr["u"], args.plot, "energy+LQR on C.1 (leaderboard sim)")
-    if args.json:
-        out = {**result, "sim": {k: v for k, v in result["sim"].items() if k != "trajectory"}}
-        with open(args.json + ".tmp", "w") as f:
-            json.dump(out, f, indent=2)
-        os.replace(args.json + ".tmp", args.json)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
