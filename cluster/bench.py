@@ -143,6 +143,31 @@ def _fill_replay_random(env_id: str, n: int, seed: int = 0):
     return worker.sample(max(1, n // 16), random_actions=True).flat_transitions()
 
 
+def _sb3_tqc(cfg, env, learning_starts: int):
+    """sb3-contrib's TQC configured exactly as a dexray TQCConfig."""
+    from sb3_contrib import TQC as SB3TQC
+
+    return SB3TQC(
+        "MlpPolicy",
+        env,
+        learning_rate=cfg.lr,
+        buffer_size=cfg.buffer_size,
+        learning_starts=learning_starts,
+        batch_size=cfg.batch_size,
+        tau=cfg.tau,
+        gamma=cfg.gamma,
+        top_quantiles_to_drop_per_net=cfg.drop_per_net,
+        policy_kwargs={
+            "net_arch": {"pi": cfg.actor_hidden, "qf": cfg.critic_hidden},
+            "n_critics": cfg.n_critics,
+            "n_quantiles": cfg.n_quantiles,
+        },
+        device="cpu",
+        seed=0,
+        verbose=0,
+    )
+
+
 def bench_tqc(
     env_id: str = "dexray/Pendubot-v0",
     updates: int = 200,
@@ -156,7 +181,6 @@ def bench_tqc(
     on the env until solved (deterministic evaluation on every target), to compare env steps.
     """
     import gymnasium as gym
-    from sb3_contrib import TQC as SB3TQC
 
     from dexray.learners.replay import ReplayBuffer
     from dexray.learners.tqc import TQC, TQCConfig
@@ -173,25 +197,7 @@ def bench_tqc(
     replay.add(obs, act, rew, nxt, term)
 
     env = gym.make(env_id)
-    theirs = SB3TQC(
-        "MlpPolicy",
-        env,
-        learning_rate=cfg.lr,
-        buffer_size=cfg.buffer_size,
-        learning_starts=10**9,
-        batch_size=cfg.batch_size,
-        tau=cfg.tau,
-        gamma=cfg.gamma,
-        top_quantiles_to_drop_per_net=cfg.drop_per_net,
-        policy_kwargs={
-            "net_arch": {"pi": cfg.actor_hidden, "qf": cfg.critic_hidden},
-            "n_critics": cfg.n_critics,
-            "n_quantiles": cfg.n_quantiles,
-        },
-        device="cpu",
-        seed=0,
-        verbose=0,
-    )
+    theirs = _sb3_tqc(cfg, env, learning_starts=10**9)
     theirs.learn(total_timesteps=1)  # sets up its logger; learning_starts keeps it from training
     rb = theirs.replay_buffer
     n = len(rew)
@@ -250,7 +256,6 @@ def _steps_to_solve(env_id: str, cfg, budget: int, eval_every: int = 10_000) -> 
     """
     import gymnasium as gym
     import ray
-    from sb3_contrib import TQC as SB3TQC
     from stable_baselines3.common.callbacks import BaseCallback
 
     from dexray.actors.envs.pendubot_dynamics import observation
@@ -302,24 +307,7 @@ def _steps_to_solve(env_id: str, cfg, budget: int, eval_every: int = 10_000) -> 
                 return False
             return True
 
-    model = SB3TQC(
-        "MlpPolicy",
-        gym.make(env_id),
-        learning_rate=cfg.lr,
-        buffer_size=cfg.buffer_size,
-        learning_starts=cfg.batch_size,
-        batch_size=cfg.batch_size,
-        tau=cfg.tau,
-        gamma=cfg.gamma,
-        top_quantiles_to_drop_per_net=cfg.drop_per_net,
-        policy_kwargs={
-            "net_arch": {"pi": cfg.actor_hidden, "qf": cfg.critic_hidden},
-            "n_critics": cfg.n_critics,
-            "n_quantiles": cfg.n_quantiles,
-        },
-        device="cpu",
-        seed=0,
-    )
+    model = _sb3_tqc(cfg, gym.make(env_id), learning_starts=cfg.batch_size)
     callback = _EvalUntilSolved()
     start = time.perf_counter()
     model.learn(total_timesteps=budget, callback=callback)
