@@ -23,6 +23,7 @@ OFF_POLICY = {"tqc": (TQC, TQCConfig, "tanh_gaussian"), "td3": (TD3, TD3Config, 
 class OffPolicyLearner:
     def __init__(self, algo: str, obs_dim: int, act_dim: int, algo_cfg, seed: int = 0):
         torch.set_num_threads(1)
+        torch.set_flush_denormal(True)  # tiny Adam moments must not fall into slow denormal arithmetic
         cls, _, _ = OFF_POLICY[algo]
         self.algo = cls(obs_dim, act_dim, algo_cfg, seed=seed)
         self.replay = ReplayBuffer(obs_dim, act_dim, algo_cfg.buffer_size, seed=seed)
