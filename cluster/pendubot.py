@@ -21,7 +21,7 @@ from dexray.learners.tqc import TQCConfig
 TARGETS = (-math.pi / 6, 0.0, math.pi / 6)
 
 
-def _rig_randomization():
+def _rig_randomization(latency_steps: tuple[int, int]):
     """The env's rig preset, with link-2 Coulomb friction widened to cover the simulated rig's (2e-3 N m)."""
     from dexray.actors.envs.pendubot import DomainRandomization
 
@@ -29,7 +29,7 @@ def _rig_randomization():
     return DomainRandomization(
         scale=base.scale,
         add={**base.add, "coulomb": (0.0, 3e-3)},
-        latency_steps=(0, 2),
+        latency_steps=tuple(latency_steps),
         obs_noise=base.obs_noise,
     )
 
@@ -42,9 +42,9 @@ class PendubotEnvConfig:
     plant: str = "accel"  # "accel" (the seed's rig: u = θ̈1) or "c1-torque" (double_pendulum design C.1)
     backend: str = "analytic"  # "analytic" (RK4 ODE, as the seed trained) or "mujoco"
     reward_form: str = "corrected"  # "corrected" (the digest's) or "printed" (eq. 7 as printed)
-    randomize: str = (
-        "rig"  # domain randomisation: "rig" (link 2, friction, latency, noise), "leaderboard", "none"
-    )
+    # domain randomisation: "rig" (link 2, friction, latency, noise), "leaderboard" or "none"
+    randomize: str = "rig"
+    latency_steps: tuple[int, int] = (0, 2)  # "rig": unobserved action delay, in 10 ms control steps
 
     @property
     def env_id(self) -> str:
@@ -56,7 +56,7 @@ class PendubotEnvConfig:
         from dexray.actors.envs.pendubot import DomainRandomization
 
         presets = {
-            "rig": _rig_randomization(),
+            "rig": _rig_randomization(self.latency_steps),
             "leaderboard": DomainRandomization.leaderboard(),
             "none": None,
         }
@@ -197,6 +197,7 @@ def train(
         if found is None:
             raise UserError(f"{resume} has no checkpoint to resume from")
         _, state = found
+        save_config(cfg, run.config_path)  # overrides given with --resume apply from here on
     else:
         run, state = RunDir.create("pendubot", cfg.name, root=run_root), None
         save_config(cfg, run.config_path)
@@ -208,8 +209,7 @@ def train(
         return evaluate(bundle_from_weights(weights, cfg, command).controller(), cfg)
 
     done = 0 if state is None else state["driver"]["env_steps"]
-    with MetricsLogger(run) as logger, progress(cfg.train.total_env_steps, "pendubot TQC") as bar:
-        bar.advance(done)
+    with MetricsLogger(run) as logger, progress(cfg.train.total_env_steps, "pendubot TQC", start=done) as bar:
         driver, weights = train_offpolicy(
             cfg.train,
             cfg.env.env_id,

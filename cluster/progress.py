@@ -31,10 +31,18 @@ def _fmt_seconds(s: float) -> str:
 class _Bar:
     """What `progress` yields: `advance(n, **postfix)` moves it by `n` and shows `postfix`."""
 
-    def __init__(self, total: float | None, desc: str, stream: TextIO, every_s: float, rich_bar: Any = None):
+    def __init__(
+        self,
+        total: float | None,
+        desc: str,
+        stream: TextIO,
+        every_s: float,
+        rich_bar: Any = None,
+        start: float = 0,
+    ):
         self.total = total
         self.desc = desc
-        self.completed = 0.0
+        self.completed = self._start_completed = float(start)
         self.postfix: dict[str, Any] = {}
         self._stream = stream
         self._every_s = every_s
@@ -64,8 +72,9 @@ class _Bar:
             done += f"/{self.total:g} ({100 * frac:.0f}%)"
         text = f"{self.desc}: {done} elapsed {_fmt_seconds(elapsed)}"
         if self.total and 0 < self.completed < self.total:
-            rate = self.completed / max(elapsed, 1e-9)
-            text += f" eta {_fmt_seconds((self.total - self.completed) / rate)}"
+            rate = (self.completed - self._start_completed) / max(elapsed, 1e-9)
+            if rate > 0:
+                text += f" eta {_fmt_seconds((self.total - self.completed) / rate)}"
         if self.postfix:
             text += " | " + _fmt_postfix(self.postfix)
         return text
@@ -82,17 +91,19 @@ def progress(
     every_s: float = 10.0,
     plain: bool | None = None,
     stream: TextIO | None = None,
+    start: float = 0,
 ) -> Iterator[_Bar]:
     """`with progress(total, desc) as bar: bar.advance(n, loss=...)`.
 
     `plain=None` picks the rich bar only when `stream` (default stdout) is a terminal;
-    `total=None` means unknown length (no ETA).
+    `total=None` means unknown length (no ETA); `start` is work already done (a resumed run),
+    which counts towards the total but not towards the rate behind the ETA.
     """
     stream = stream if stream is not None else sys.stdout
     if plain is None:
         plain = not (hasattr(stream, "isatty") and stream.isatty())
     if plain:
-        bar = _Bar(total, desc, stream, every_s)
+        bar = _Bar(total, desc, stream, every_s, start=start)
         bar._print_line()
         yield bar
         bar._print_line()
@@ -118,5 +129,5 @@ def progress(
         TextColumn("{task.fields[postfix]}"),
     ]
     with Progress(*columns, console=Console(file=stream), transient=False) as rp:
-        task = rp.add_task(desc, total=total, postfix="")
-        yield _Bar(total, desc, stream, every_s, rich_bar=(rp, task))
+        task = rp.add_task(desc, total=total, completed=start, postfix="")
+        yield _Bar(total, desc, stream, every_s, rich_bar=(rp, task), start=start)
