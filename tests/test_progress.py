@@ -49,3 +49,16 @@ def test_no_final_line_after_an_error():
         bar.advance()
         raise ValueError
     assert out.getvalue().splitlines() == ["x: 0/3 (0%) elapsed 0:00:00"]
+
+
+def test_resumed_work_counts_towards_total_but_not_the_rate(monkeypatch):
+    import dexray.cluster.progress as mod
+
+    clock = iter([0.0, 0.0, 0.0, 10.0, 10.0, 10.0, 10.0])
+    monkeypatch.setattr(mod.time, "monotonic", lambda: next(clock))
+    out = io.StringIO()
+    with progress(100, "train", every_s=0.0, stream=out, start=90) as bar:
+        bar.advance(5)  # 5 units in 10 s: 5 left → eta 10 s (not 0.6 s, as 95 units in 10 s would give)
+    lines = out.getvalue().splitlines()
+    assert lines[0].startswith("train: 90/100 (90%)")
+    assert lines[1].startswith("train: 95/100 (95%)") and "eta 0:00:10" in lines[1]
