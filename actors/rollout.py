@@ -125,10 +125,21 @@ class RolloutWorker:
         self.spec = policy
         self.net = build_policy(policy.kind, obs_dim, int(np.prod(space.shape)), policy.hidden).eval()
         self.version = -1
+        self.teacher = None
         self.rng = np.random.default_rng(seed + 7919 * worker_index)
         self.obs, _ = self.env.reset(seed=seed + 10_007 * worker_index)
         self.ep_return = np.zeros(num_envs)
         self.ep_length = np.zeros(num_envs, dtype=np.int64)
+
+    def set_teacher(self, teacher) -> None:
+        """A controller acting on observations, ``teacher(obs [N, obs_dim]) -> env actions [N, act_dim]``.
+
+        ``sample(..., use_teacher=True)`` then acts with it (plus Gaussian noise of ``teacher_noise``,
+        in normalised action units), so off-policy learners see what good behaviour looks like.
+        """
+        self.teacher = teacher
+        if hasattr(teacher, "reset"):
+            teacher.reset(self.num_envs)
 
     def set_weights(self, weights: dict[str, np.ndarray], version: int) -> int:
         self.net.load_state_dict({k: torch.tensor(v) for k, v in weights.items()})
@@ -147,9 +158,14 @@ class RolloutWorker:
         return {"node_id": ray.get_runtime_context().get_node_id(), "pid": os.getpid()}
 
     @torch.no_grad()
-    def _act(self, obs: np.ndarray, random: bool) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _act(self, obs: np.ndarray, random: bool, teacher_noise: float | None) -> tuple[np.ndarray, dict]:
         if random:
             return self.rng.uniform(-1, 1, (self.num_envs, len(self.low))).astype(np.float32), {}
+        if teacher_noise is not None:
+            env_action = np.asarray(self.teacher(obs), dtype=np.float32).reshape(self.num_envs, -1)
+            action = 2 * (env_action - self.low) / (self.high - self.low) - 1
+            action = action + teacher_noise * self.rng.standard_normal(action.shape)
+            return np.clip(action, -1, 1).astype(np.float32), {}
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         action, log_prob = self.net(obs_t)
         extras = {}
@@ -162,7 +178,15 @@ class RolloutWorker:
             )
         return action.astype(np.float32), extras
 
-    def sample(self, num_steps: int, random_actions: bool = False) -> TrajectoryBatch:
+    def sample(
+        self,
+        num_steps: int,
+        random_actions: bool = False,
+        use_teacher: bool = False,
+        teacher_noise: float = 0.1,
+    ) -> TrajectoryBatch:
+        if use_teacher and self.teacher is None:
+            raise ValueError("sample(use_teacher=True) needs set_teacher() first")
         n, obs_dim = self.num_envs, self.obs.shape[1]
         act_dim = len(self.low)
         out = {
@@ -176,7 +200,7 @@ class RolloutWorker:
         extras: dict[str, np.ndarray] = {}
         episodes: dict[str, list] = {"return": [], "length": []}
         for t in range(num_steps):
-            action, step_extras = self._act(self.obs, random_actions)
+            action, step_extras = self._act(self.obs, random_actions, teacher_noise if use_teacher else None)
             env_action = self.low + (np.clip(action, -1, 1) + 1) * 0.5 * (self.high - self.low)
             next_obs, reward, terminated, truncated, info = self.env.step(env_action)
             done = terminated | truncated
@@ -194,7 +218,8 @@ class RolloutWorker:
                 episodes["return"].append(self.ep_return[i])
                 episodes["length"].append(self.ep_length[i])
                 for key, value in (info.get("final_info", {}).get("metrics", {}) or {}).items():
-                    episodes.setdefault(key, []).append(np.asarray(value)[i])
+                    if key not in ("return", "length"):  # the worker's own counts cover every env
+                        episodes.setdefault(key, []).append(np.asarray(value)[i])
             self.ep_return[done], self.ep_length[done] = 0.0, 0
             self.obs = next_obs
         if self.spec.kind == "gaussian_ac":  # the value of every successor, for GAE bootstrapping

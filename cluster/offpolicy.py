@@ -37,6 +37,10 @@ class OffPolicyConfig:
     checkpoint_every_s: float = 300.0
     eval_every_steps: int = 20_000
     keep_replay_in_checkpoint: bool = True
+    # Off-policy learners can learn from any behaviour: with a teacher controller, this fraction of
+    # worker batches is collected by it (plus teacher_noise), seeding the replay with good states.
+    teacher_fraction: float = 0.0
+    teacher_noise: float = 0.1
     seed: int = 0
     tqc: TQCConfig = field(default_factory=TQCConfig)
     td3: TD3Config = field(default_factory=TD3Config)
@@ -82,12 +86,14 @@ def train_offpolicy(
     bar=None,
     max_seconds: float | None = None,
     on_iteration: Callable[[TrainState, list], None] | None = None,
+    teacher=None,
 ) -> tuple[TrainState, dict]:
     """Train until ``total_env_steps`` (or ``max_seconds``); returns the driver state and final weights.
 
     ``evaluate(weights) -> metrics`` runs every ``eval_every_steps`` (it may set ``solved``);
     ``on_checkpoint(env_steps, state)`` receives a full, resumable state dict;
-    ``on_iteration(state, workers)`` sees the worker handles (tests use it to kill one).
+    ``on_iteration(state, workers)`` sees the worker handles (tests use it to kill one);
+    ``teacher(obs) -> env actions`` acts in ``teacher_fraction`` of the batches after warm-up.
     """
     check_fits(cfg)
     algo_cfg = cfg.algo_config()
@@ -110,6 +116,12 @@ def train_offpolicy(
         for i in range(cfg.num_workers)
     ]
 
+    if cfg.teacher_fraction > 0:
+        if teacher is None:
+            raise UserError("train.teacher_fraction > 0 needs a teacher controller for this env")
+        ray.get([w.set_teacher.remote(teacher) for w in workers])
+    teacher_rng = np.random.default_rng(cfg.seed + 1)
+
     state = TrainState()
     if resume is not None:
         ray.get(learner.load_state_dict.remote(resume["learner"]))
@@ -130,21 +142,32 @@ def train_offpolicy(
             break
         weights_ref = ray.put(weights)
         warm = state.env_steps < cfg.warmup_env_steps
-        sample_refs = []
+        sample_refs, taught = [], []
         for worker in workers:
             worker.set_weights.remote(weights_ref, version)
-            sample_refs.append(worker.sample.remote(cfg.steps_per_sample, random_actions=warm))
+            taught.append(not warm and teacher_rng.random() < cfg.teacher_fraction)
+            sample_refs.append(
+                worker.sample.remote(
+                    cfg.steps_per_sample,
+                    random_actions=warm,
+                    use_teacher=taught[-1],
+                    teacher_noise=cfg.teacher_noise,
+                )
+            )
         train_ref = learner.train.remote(pending_updates)
 
         good, episodes = [], []
-        for ref in sample_refs:
+        for ref, worker, by_teacher in zip(sample_refs, workers, taught):
             try:
                 batch = ray.get(ref)
             except ray.exceptions.RayActorError:  # the worker died: Ray restarts it; drop this batch
                 state.worker_restarts += 1
+                if cfg.teacher_fraction > 0:
+                    worker.set_teacher.remote(teacher)  # the restarted actor ran its constructor again
                 continue
             good.append(ref)
-            episodes.append(batch.episodes)
+            if not by_teacher:  # episode statistics describe the policy, not the teacher
+                episodes.append(batch.episodes)
             state.env_steps += batch.env_steps
         metrics = ray.get(train_ref)
         learner.add.remote(*good)

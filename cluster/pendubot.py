@@ -93,6 +93,29 @@ class PendubotTrainConfig:
     solved_hold_error_rad: float = 0.05  # every target held this well over the last 3 s of evaluation
 
 
+class ObservationTeacher:
+    """A state-feedback pendubot controller driven from the 7-D observation (θ from sin/cos), for workers."""
+
+    def __init__(self, controller):
+        self.controller = controller
+
+    def reset(self, n: int) -> None:
+        self.controller.reset(n)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.stack(
+            [np.arctan2(obs[:, 0], obs[:, 1]), np.arctan2(obs[:, 2], obs[:, 3]), obs[:, 4], obs[:, 5]], 1
+        )
+        return self.controller(x, obs[:, 6])[:, None]
+
+
+def teacher_for(plant: str) -> ObservationTeacher:
+    """The energy-swing-up + LQR baseline of the plant, acting on observations."""
+    from dexray.planners.pendubot_control import EnergyLQRAccel, EnergyLQRTorque
+
+    return ObservationTeacher(EnergyLQRAccel() if plant == "accel" else EnergyLQRTorque(dt=0.01))
+
+
 def bundle_from_weights(
     weights: dict, cfg: PendubotTrainConfig, command: str, extra_meta: dict | None = None
 ):
@@ -220,6 +243,7 @@ def train(
             resume=state,
             bar=bar,
             max_seconds=max_seconds,
+            teacher=teacher_for(cfg.env.plant) if cfg.train.teacher_fraction > 0 else None,
         )
     final = evaluate(bundle_from_weights(weights, cfg, command).controller(), cfg)
     bundle = bundle_from_weights(

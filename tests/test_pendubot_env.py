@@ -209,14 +209,19 @@ def test_same_step_autoreset_reports_final_obs():
     single = PendubotTorqueEnv(max_episode_steps=5)
     venv.reset(seed=4)
     single.reset(seed=4)
+    total = np.zeros(2)
     for _ in range(5):
-        obs, _, _, trunc, info = venv.step(np.ones((2, 1)))
+        obs, reward, _, trunc, info = venv.step(np.ones((2, 1)))
+        total += reward
         sobs, *_ = single.step([1.0])
     assert trunc.all() and info["_final_obs"].all()
     np.testing.assert_array_equal(info["final_obs"][0], sobs)
     np.testing.assert_array_equal(obs[0], single.reset()[0])
     metrics = info["final_info"]["metrics"]
     assert metrics["length"].tolist() == [5, 5] and "tau_cost" in metrics
+    # the finished episodes' statistics, not the fresh ones the autoreset just started
+    np.testing.assert_allclose(metrics["return"], total)
+    assert (metrics["tau_cost"] > 0).all()
 
 
 def test_domain_randomisation_is_seeded():

@@ -69,3 +69,16 @@ def test_bundle_reproduces_the_torch_actor_and_rejects_bad_files(tmp_path):
     )
     with pytest.raises(UserError, match="policy expects observation"):
         wrong.controller()
+
+
+def test_teacher_actions_are_recorded_in_normalised_units():
+    class Constant:
+        def __call__(self, obs):
+            return np.full((len(obs), 1), 1.0)  # Pendulum's torque range is [-2, 2]
+
+    worker = RolloutWorker("Pendulum-v1", 2, PolicySpec("tanh_gaussian", [16]), seed=0)
+    with pytest.raises(ValueError, match="set_teacher"):
+        worker.sample(3, use_teacher=True)
+    worker.set_teacher(Constant())
+    batch = worker.sample(5, use_teacher=True, teacher_noise=0.0)
+    assert np.allclose(batch.actions, 0.5)

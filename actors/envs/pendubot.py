@@ -412,7 +412,8 @@ class _Batch:
         a["velocity_cost"][sel] += (x_prev[:, 2:] ** 2).sum(1) * dt
 
     def _metrics(self, sel, x, target, done, terminated):
-        a, dt = {k: v[sel] for k, v in self.acc.items()}, self.control_dt
+        # copies: with sel = slice(None) these would be views that the autoreset zeroes right after
+        a, dt = {k: v[sel].copy() for k, v in self.acc.items()}, self.control_dt
         steps = self.steps[sel]
         at_end = a["last_off"] < steps
         m = {
