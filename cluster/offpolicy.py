@@ -182,8 +182,8 @@ def train_offpolicy(
             "worker_restarts": state.worker_restarts,
         }
         row |= {f"train/{k}": v for k, v in metrics.items()}
-        returns = np.concatenate([e.get("return", np.zeros(0)) for e in episodes])
-        if len(returns):
+        returns = np.concatenate([np.zeros(0), *(e.get("return", np.zeros(0)) for e in episodes)])
+        if len(returns):  # (an iteration may have no policy batch, or no episode that ended)
             row["episode/return_mean"] = float(returns.mean())
             row["episode/length_mean"] = float(np.concatenate([e["length"] for e in episodes]).mean())
         if evaluate is not None and state.env_steps >= next_eval:

@@ -5,6 +5,7 @@ import pytest
 import ray
 from ray.cluster_utils import Cluster
 
+from dexray.cluster.errors import UserError
 from dexray.cluster.offpolicy import OffPolicyConfig, train_offpolicy
 from dexray.learners.tqc import TQCConfig
 
@@ -69,3 +70,17 @@ def test_training_spans_two_nodes():
     finally:
         ray.shutdown()
         cluster.shutdown()
+
+
+def test_teacher_batches_feed_the_replay_but_not_the_policy_statistics(local_ray):
+    from dexray.cluster.pendubot import teacher_for
+
+    cfg = small_config(total_env_steps=1_400, warmup_env_steps=200, teacher_fraction=1.0, teacher_noise=0.0)
+    with pytest.raises(UserError, match="teacher"):
+        train_offpolicy(cfg, "dexray/Pendubot-v0", {})
+    state, _ = train_offpolicy(
+        cfg, "dexray/Pendubot-v0", {"max_episode_steps": 50}, teacher=teacher_for("accel")
+    )
+    assert state.env_steps >= 1_400
+    # every post-warm-up batch came from the teacher: no policy episode statistics were recorded
+    assert all("episode/return_mean" not in h for h in state.history if h["env_steps"] > 400)
