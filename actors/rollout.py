@@ -146,9 +146,6 @@ class RolloutWorker:
         self.version = version
         return version
 
-    def ping(self) -> int:
-        return self.version
-
     def where(self) -> dict:
         """The node and process this worker runs in (placement checks, fault-injection tests)."""
         import os

@@ -18,6 +18,7 @@ import ray
 
 from dexray.actors.rollout import PolicySpec, make_vector_env, remote_rollout_worker
 from dexray.cluster.errors import UserError
+from dexray.cluster.runtime import Demand, check_fits
 from dexray.learners.learner_actor import OFF_POLICY, OffPolicyLearner
 from dexray.learners.td3 import TD3Config
 from dexray.learners.tqc import TQCConfig
@@ -63,17 +64,6 @@ class TrainState:
     history: list[dict] = field(default_factory=list)
 
 
-def check_fits(cfg: OffPolicyConfig) -> None:
-    """Fail fast, naming the shortfall, instead of letting Ray wait for ever for CPUs."""
-    need = cfg.learner_cpus + cfg.num_workers * cfg.worker_cpus
-    have = ray.cluster_resources().get("CPU", 0.0)
-    if need > have + 1e-9:
-        raise UserError(
-            f"this configuration needs {need:g} CPUs (learner {cfg.learner_cpus:g} + {cfg.num_workers} "
-            f"workers × {cfg.worker_cpus:g}) but the cluster has {have:g}; lower num_workers or worker_cpus"
-        )
-
-
 def train_offpolicy(
     cfg: OffPolicyConfig,
     env_id: str,
@@ -95,7 +85,12 @@ def train_offpolicy(
     ``on_iteration(state, workers)`` sees the worker handles (tests use it to kill one);
     ``teacher(obs) -> env actions`` acts in ``teacher_fraction`` of the batches after warm-up.
     """
-    check_fits(cfg)
+    check_fits(
+        [
+            Demand("learner", {"CPU": cfg.learner_cpus}),
+            Demand("worker", {"CPU": cfg.worker_cpus}, cfg.num_workers),
+        ]
+    )
     algo_cfg = cfg.algo_config()
     probe = make_vector_env(env_id, 1, seed=cfg.seed, env_kwargs=env_kwargs)
     obs_dim = int(np.prod(probe.single_observation_space.shape))

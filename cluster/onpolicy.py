@@ -15,6 +15,7 @@ import ray
 import torch
 
 from dexray.actors.rollout import PolicySpec, TrajectoryBatch, make_vector_env, remote_rollout_worker
+from dexray.cluster.runtime import Demand, check_fits
 from dexray.learners.ppo import PPO, PPOConfig
 
 
@@ -61,6 +62,7 @@ def train_onpolicy(
     on_iteration: Callable[[int, dict], None] | None = None,
 ) -> tuple[PPO, list[dict]]:
     torch.set_num_threads(1)
+    check_fits([Demand("worker", {"CPU": cfg.worker_cpus}, cfg.num_workers)])
     probe = make_vector_env(env_id, 1, seed=cfg.seed, env_kwargs=env_kwargs)
     obs_dim = int(np.prod(probe.single_observation_space.shape))
     act_dim = int(np.prod(probe.single_action_space.shape))

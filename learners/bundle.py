@@ -9,7 +9,7 @@ forward pass is a few lines of numpy, so rig controllers need neither torch nor 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -129,12 +129,6 @@ class PolicyBundle:
                 f"policy expects observation {self.obs_names} and {len(self.action_names)} action(s); "
                 f"{what} has {list(obs_names)} and {action_dim}"
             )
-
-    def summary(self) -> dict:
-        return {
-            "layers": [list(w.shape) for w, _ in self.layers],
-            **{k: v for k, v in asdict(self).items() if k in ("obs_names", "action_names", "meta")},
-        }
 
 
 class BundleController:

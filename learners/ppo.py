@@ -71,7 +71,6 @@ class PPO:
         old_logp, old_values = flat(batch.extras["log_prob"]), flat(batch.extras["value"])
         adv, ret = flat(adv), flat(ret)
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        old_mu, old_sigma = None, None
         with torch.no_grad():
             old_dist = self.policy.distribution(obs)
             old_mu, old_sigma = old_dist.mean, old_dist.stddev

@@ -84,3 +84,8 @@ def test_teacher_batches_feed_the_replay_but_not_the_policy_statistics(local_ray
     assert state.env_steps >= 1_400
     # every post-warm-up batch came from the teacher: no policy episode statistics were recorded
     assert all("episode/return_mean" not in h for h in state.history if h["env_steps"] > 400)
+
+
+def test_a_configuration_that_cannot_fit_fails_fast(local_ray):
+    with pytest.raises(UserError, match="needs 5 CPU but the cluster has 2 CPU"):
+        train_offpolicy(small_config(num_workers=4, worker_cpus=1.0), "Pendulum-v1", {})
