@@ -40,8 +40,13 @@ def test_swings_up_and_keeps_link_2_vertical_in_sim():
     assert link1.mean(axis=0).max() < 0.5, link1.mean(axis=0)  # link 1 near τ (the open gap: ≤ 0.05)
 
 
+@pytest.mark.slow
 def test_on_the_rig(tmp_path):
-    """The full scenario over Zenoh with the default sim-to-real gap (23 s of wall-clock time)."""
+    """The full scenario over Zenoh with the default sim-to-real gap (23 s of wall-clock time).
+
+    Slow-marked: the plant is a 1 kHz real-time process, and late in the full suite on 2 shared
+    cores its missed deadlines made this flaky; run it with `pytest -m slow` on a quiet machine.
+    """
     from dexray.actors.hardware.pendubot_rig import run_hil_scenario
 
     m = run_hil_scenario(str(SHIPPED), record=tmp_path / "hil.mcap")
