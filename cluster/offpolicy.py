@@ -118,9 +118,9 @@ def train_offpolicy(
     teacher_rng = np.random.default_rng(cfg.seed + 1)
 
     state = TrainState()
-    if resume is not None:
+    if resume is not None:  # a full resume has "driver"; a warm start from another run has only "learner"
         ray.get(learner.load_state_dict.remote(resume["learner"]))
-        state = TrainState(**resume["driver"])
+        state = TrainState(**resume.get("driver", {}))
 
     def checkpoint() -> None:
         if on_checkpoint is not None:

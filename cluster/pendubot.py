@@ -45,6 +45,9 @@ class PendubotEnvConfig:
     # domain randomisation: "rig" (link 2, friction, latency, noise), "leaderboard" or "none"
     randomize: str = "rig"
     latency_steps: tuple[int, int] = (0, 2)  # "rig": unobserved action delay, in 10 ms control steps
+    # accel plant only, 0 = the seed's reward (see AccelReward): price link-1 error and action chatter
+    theta1_weight: float = 0.0
+    rate_weight: float = 0.0
 
     @property
     def env_id(self) -> str:
@@ -53,7 +56,7 @@ class PendubotEnvConfig:
         return PLANTS[self.plant]
 
     def env_kwargs(self) -> dict:
-        from dexray.actors.envs.pendubot import DomainRandomization
+        from dexray.actors.envs.pendubot import AccelReward, DomainRandomization
 
         presets = {
             "rig": _rig_randomization(self.latency_steps),
@@ -65,6 +68,7 @@ class PendubotEnvConfig:
         kwargs = {"backend": self.backend, "domain_randomization": presets[self.randomize]}
         if self.plant == "accel":
             kwargs["reward_form"] = self.reward_form
+            kwargs["accel_reward"] = AccelReward(self.theta1_weight, self.rate_weight)
         return kwargs
 
 
@@ -202,8 +206,14 @@ def train(
     address: str | None = None,
     max_seconds: float | None = None,
     command: str | None = None,
+    init_from: str | None = None,
 ):
-    """Train, checkpoint, export ``policy.npz``, write plots and a report; returns (run dir, bundle path)."""
+    """Train, checkpoint, export ``policy.npz``, write plots and a report; returns (run dir, bundle path).
+
+    ``resume`` continues a run (same replay, step count and schedule); ``init_from`` starts a new run
+    from another run's networks and optimisers with an empty replay: fine-tuning under a changed reward,
+    whose old transitions would be mislabelled.
+    """
     from dexray.cluster.config import save_config
     from dexray.cluster.metrics import MetricsLogger
     from dexray.cluster.offpolicy import train_offpolicy
@@ -222,7 +232,10 @@ def train(
         _, state = found
         save_config(cfg, run.config_path)  # overrides given with --resume apply from here on
     else:
-        run, state = RunDir.create("pendubot", cfg.name, root=run_root), None
+        state = None
+        if init_from:
+            state = {"learner": _learner_state(init_from)}
+        run = RunDir.create("pendubot", cfg.name, root=run_root)
         save_config(cfg, run.config_path)
 
     def on_checkpoint(env_steps: int, full_state: dict) -> None:
@@ -231,7 +244,7 @@ def train(
     def on_eval(weights: dict) -> dict:
         return evaluate(bundle_from_weights(weights, cfg, command).controller(), cfg)
 
-    done = 0 if state is None else state["driver"]["env_steps"]
+    done = 0 if state is None or "driver" not in state else state["driver"]["env_steps"]
     with MetricsLogger(run) as logger, progress(cfg.train.total_env_steps, "pendubot TQC", start=done) as bar:
         driver, weights = train_offpolicy(
             cfg.train,
@@ -255,6 +268,18 @@ def train(
     path = bundle.save(run.path / "policy.npz")
     write_report(run, cfg, driver, final, bundle)
     return run, path
+
+
+def _learner_state(run_path: str) -> dict:
+    """The latest checkpoint's networks, optimisers and entropy weight, without its replay."""
+    from dexray.cluster.rundir import RunDir, load_latest_checkpoint
+
+    found = load_latest_checkpoint(RunDir.open(run_path), weights_only=False)
+    if found is None:
+        raise UserError(f"{run_path} has no checkpoint to start from")
+    learner = dict(found[1]["learner"])
+    learner.pop("replay", None)
+    return learner
 
 
 def write_report(run, cfg: PendubotTrainConfig, driver, final: dict, bundle) -> None:

@@ -34,6 +34,11 @@ def train(
         [], "--set", help="Override one key, e.g. --set train.total_env_steps=50000."
     ),
     resume: Path = typer.Option(None, "--resume", help="Continue the run in this run directory."),
+    init_from: Path = typer.Option(
+        None,
+        "--init-from",
+        help="Start a new run from this run's latest networks, with an empty replay (fine-tuning).",
+    ),
     plant: str = typer.Option(
         None, "--plant", help="accel (the seed's rig) or c1-torque (double_pendulum C.1)."
     ),
@@ -54,6 +59,8 @@ def train(
         config = config or Path(resume) / "config.yaml"
         if not Path(config).is_file():
             raise UserError(f"{resume} is not a pendubot run directory (no config.yaml)")
+    if resume is not None and init_from is not None:
+        raise UserError("--resume and --init-from exclude each other")
     cfg = load_config(PendubotTrainConfig, config, overrides)
     run, path = run_training(
         cfg,
@@ -61,6 +68,7 @@ def train(
         resume=str(resume) if resume else None,
         address=address,
         max_seconds=max_minutes * 60 if max_minutes else None,
+        init_from=str(init_from) if init_from else None,
     )
     if export is not None:
         export.parent.mkdir(parents=True, exist_ok=True)

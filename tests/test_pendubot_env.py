@@ -10,6 +10,7 @@ import pytest
 
 from dexray.actors.envs import register_envs
 from dexray.actors.envs.pendubot import (
+    AccelReward,
     DomainRandomization,
     PendubotEnv,
     PendubotTorqueEnv,
@@ -148,6 +149,23 @@ def test_printed_reward_form_peaks_off_equilibrium():
     )
     with pytest.raises(UserError):
         PendubotEnv(reward_form="typo")
+
+
+def test_accel_reward_terms_price_link1_error_and_chatter():
+    seed, sharp = PendubotEnv(), PendubotEnv(accel_reward=AccelReward(theta1_weight=3.0, rate_weight=0.3))
+    tau = np.pi / 6
+    eq = target_state(tau)[None]
+    off = eq + [[0.2, 0.0, 0.0, 0.0]]  # link 1 off by 0.2 rad, θ2 (the seed's relative angle) on target
+    zero, target = np.zeros(1), np.array([tau])
+    assert sharp.task.reward(eq, eq, zero, zero, target)[0] == pytest.approx(1.0)
+    r_seed = seed.task.reward(off, off, zero, zero, target)[0]
+    r_sharp = sharp.task.reward(off, off, zero, zero, target)[0]
+    assert r_seed == pytest.approx(0.5 + 0.5 * np.cos(0.2))  # the seed's factor: 0.990
+    assert r_sharp == pytest.approx(r_seed * np.exp(-3.0 * 0.2))
+    # bang-bang from −100 to +100 costs exp(−0.3·2) on top of the |u| term
+    u, u_prev = np.array([100.0]), np.array([-100.0])
+    ratio = sharp.task.reward(eq, eq, u, u_prev, target) / seed.task.reward(eq, eq, u, u_prev, target)
+    assert ratio[0] == pytest.approx(np.exp(-0.6))
 
 
 def test_set_target_online():

@@ -50,6 +50,17 @@ def test_train_resume_export(tmp_path):
     assert steps[-1] >= 4000 and np.all(np.diff(steps) > 0)
     assert len(list((tmp_path / "pendubot").iterdir())) == 1
 
+    # --init-from starts a new run from those networks with an empty replay and a fresh step count
+    fresh = tmp_path / "fresh"
+    dexray(
+        "pendubot", "train", "--run-root", str(fresh), "--init-from", str(run), *SMALL,
+        "--set", "train.total_env_steps=1600", "--set", "env.theta1_weight=3",
+    )  # fmt: skip
+    (tuned,) = (fresh / "pendubot").iterdir()
+    tuned_steps = read_metrics_csv(tuned / "metrics.csv")["train/updates"]
+    assert tuned_steps[-1] > resumed["train/updates"][-1]  # the update count carried over with the networks
+    assert read_metrics_csv(tuned / "metrics.csv")["env_steps"][-1] < 4000
+
 
 def test_score_baseline_quick(tmp_path):
     out = tmp_path / "score.json"

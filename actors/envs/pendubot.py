@@ -153,6 +153,21 @@ class TorqueReward:
     smooth: float = 0.05
 
 
+@dataclass(frozen=True)
+class AccelReward:
+    """Optional terms on top of the seed's product reward for the acceleration plant (both 0 = the seed's).
+
+        r = r1·r2·exp(−0.1|θ̇1| − 0.1|θ̇2| − 0.003|u| − theta1_weight·|θ1 − τ| − rate_weight·|Δu|/u_max)
+
+    The seed's link-1 factor ½(1 + cos(θ1 − τ)) is 0.99 at 0.2 rad of error, so it barely pays for holding
+    link 1 at the target; ``theta1_weight`` makes that error cost (at 3, 0.2 rad costs 45 % of the reward).
+    ``rate_weight`` prices bang-bang chatter between the ±100 rad/s² limits.
+    """
+
+    theta1_weight: float = 0.0
+    rate_weight: float = 0.0
+
+
 class _AccelTask:
     """The seed's acceleration-input plant and its product reward."""
 
@@ -160,10 +175,10 @@ class _AccelTask:
     dt, substeps = 1e-3, 10
     default_steps = 1000
 
-    def __init__(self, params: AccelParams, reward_form: str):
+    def __init__(self, params: AccelParams, reward_form: str, extra: AccelReward):
         if reward_form not in ("corrected", "printed"):
             raise UserError(f"reward_form must be 'corrected' or 'printed', not {reward_form!r}")
-        self.params, self.reward_form = params, reward_form
+        self.params, self.reward_form, self.extra = params, reward_form, extra
         self.u_max = 100.0
         self.vel_limit = 25.0
 
@@ -176,7 +191,12 @@ class _AccelTask:
         sign = -1.0 if self.reward_form == "printed" else 1.0
         r1 = 0.5 + 0.5 * np.cos(th1 - target)
         r2 = 0.5 + 0.5 * np.cos(th2 + sign * target)
-        return r1 * r2 * np.exp(-0.1 * np.abs(x[:, 2]) - 0.1 * np.abs(x[:, 3]) - 0.003 * np.abs(u))
+        exponent = -0.1 * np.abs(x[:, 2]) - 0.1 * np.abs(x[:, 3]) - 0.003 * np.abs(u)
+        if self.extra.theta1_weight:
+            exponent -= self.extra.theta1_weight * np.abs(wrap_angle(th1 - target))
+        if self.extra.rate_weight:
+            exponent -= self.extra.rate_weight * np.abs(u - u_prev) / self.u_max
+        return r1 * r2 * np.exp(exponent)
 
     def terminated(self, x):
         return (np.abs(x[:, 2]) > self.vel_limit) | ~np.isfinite(x).all(axis=1)
@@ -460,9 +480,9 @@ def _obs_space() -> gym.spaces.Box:
     return gym.spaces.Box(low, high, dtype=np.float32)
 
 
-def _make_task(kind, params, reward_form, torque_reward):
+def _make_task(kind, params, reward_form, torque_reward, accel_reward):
     if kind == "accel":
-        return _AccelTask(params or AccelParams(), reward_form)
+        return _AccelTask(params or AccelParams(), reward_form, accel_reward or AccelReward())
     return _TorqueTask(params or TorqueParams(), torque_reward or TorqueReward())
 
 
@@ -492,8 +512,9 @@ class PendubotEnv(gym.Env):
         width: int = 320,
         height: int = 320,
         torque_reward: TorqueReward | None = None,
+        accel_reward: AccelReward | None = None,
     ):
-        self.task = _make_task(self._kind, params, reward_form, torque_reward)
+        self.task = _make_task(self._kind, params, reward_form, torque_reward, accel_reward)
         self.dr = DomainRandomization.coerce(domain_randomization)
         self._batch = _Batch(self.task, 1, backend, self.dr, reset_noise, max_episode_steps, goal_tol, target)
         self.observation_space = _obs_space()
@@ -586,9 +607,10 @@ class PendubotVecEnv(VectorEnv):
         max_episode_steps: int = 1000,
         goal_tol: float = 0.1,
         torque_reward: TorqueReward | None = None,
+        accel_reward: AccelReward | None = None,
         render_mode: str | None = None,
     ):
-        self.task = _make_task(self._kind, params, reward_form, torque_reward)
+        self.task = _make_task(self._kind, params, reward_form, torque_reward, accel_reward)
         self.dr = DomainRandomization.coerce(domain_randomization)
         self.num_envs = int(num_envs)
         self._batch = _Batch(
