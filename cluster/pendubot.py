@@ -207,12 +207,14 @@ def train(
     max_seconds: float | None = None,
     command: str | None = None,
     init_from: str | None = None,
+    relabel_replay: bool = False,
 ):
     """Train, checkpoint, export ``policy.npz``, write plots and a report; returns (run dir, bundle path).
 
     ``resume`` continues a run (same replay, step count and schedule); ``init_from`` starts a new run
-    from another run's networks and optimisers with an empty replay: fine-tuning under a changed reward,
-    whose old transitions would be mislabelled.
+    from another run's networks and optimisers, for fine-tuning under a changed reward. Its replay is
+    dropped, or with ``relabel_replay`` kept with every reward recomputed under this run's reward: a
+    critic fine-tuned on fresh, narrow on-policy data alone tends to drift away from the good policy.
     """
     from dexray.cluster.config import save_config
     from dexray.cluster.metrics import MetricsLogger
@@ -234,7 +236,7 @@ def train(
     else:
         state = None
         if init_from:
-            state = {"learner": _learner_state(init_from)}
+            state = {"learner": _learner_state(init_from, cfg.env if relabel_replay else None)}
         run = RunDir.create("pendubot", cfg.name, root=run_root)
         save_config(cfg, run.config_path)
 
@@ -270,16 +272,41 @@ def train(
     return run, path
 
 
-def _learner_state(run_path: str) -> dict:
-    """The latest checkpoint's networks, optimisers and entropy weight, without its replay."""
+def _learner_state(run_path: str, relabel_for: PendubotEnvConfig | None) -> dict:
+    """The latest checkpoint's networks, optimisers and entropy weight; its replay relabelled or dropped."""
     from dexray.cluster.rundir import RunDir, load_latest_checkpoint
 
     found = load_latest_checkpoint(RunDir.open(run_path), weights_only=False)
     if found is None:
         raise UserError(f"{run_path} has no checkpoint to start from")
     learner = dict(found[1]["learner"])
-    learner.pop("replay", None)
+    replay = learner.pop("replay", None)
+    if relabel_for is not None:
+        if replay is None:
+            raise UserError(f"{run_path}'s checkpoint holds no replay to relabel")
+        learner["replay"] = {**replay, "rewards": relabel_rewards(replay, relabel_for)}
     return learner
+
+
+def relabel_rewards(replay: dict, env: PendubotEnvConfig) -> np.ndarray:
+    """Rewards of stored accel-plant transitions recomputed under ``env``'s reward.
+
+    The reward is a function of the next state, the action and the target, all in the transition, so this
+    is exact up to the observation noise (σ ≈ 2 mrad) and the randomised action latency (the |u| term then
+    uses the commanded, not the applied, action). The action-rate term needs the previous action, which a
+    transition does not hold, so it cannot be relabelled.
+    """
+    from dexray.actors.envs.pendubot import AccelReward, PendubotEnv
+
+    if env.plant != "accel" or env.rate_weight:
+        raise UserError("replay relabelling supports the accel plant without env.rate_weight")
+    task = PendubotEnv(reward_form=env.reward_form, accel_reward=AccelReward(env.theta1_weight)).task
+    nxt = replay["next_obs"].astype(float)
+    x = np.stack(
+        [np.arctan2(nxt[:, 0], nxt[:, 1]), np.arctan2(nxt[:, 2], nxt[:, 3]), nxt[:, 4], nxt[:, 5]], 1
+    )
+    u = task.u_max * replay["actions"][:, 0].astype(float)
+    return task.reward(x, x, u, u, replay["obs"][:, 6].astype(float)).astype(np.float32)
 
 
 def write_report(run, cfg: PendubotTrainConfig, driver, final: dict, bundle) -> None:

@@ -39,6 +39,9 @@ def train(
         "--init-from",
         help="Start a new run from this run's latest networks, with an empty replay (fine-tuning).",
     ),
+    relabel_replay: bool = typer.Option(
+        False, "--relabel-replay", help="With --init-from: keep its replay, rewards recomputed for this run."
+    ),
     plant: str = typer.Option(
         None, "--plant", help="accel (the seed's rig) or c1-torque (double_pendulum C.1)."
     ),
@@ -61,6 +64,8 @@ def train(
             raise UserError(f"{resume} is not a pendubot run directory (no config.yaml)")
     if resume is not None and init_from is not None:
         raise UserError("--resume and --init-from exclude each other")
+    if relabel_replay and init_from is None:
+        raise UserError("--relabel-replay goes with --init-from")
     cfg = load_config(PendubotTrainConfig, config, overrides)
     run, path = run_training(
         cfg,
@@ -69,6 +74,7 @@ def train(
         address=address,
         max_seconds=max_minutes * 60 if max_minutes else None,
         init_from=str(init_from) if init_from else None,
+        relabel_replay=relabel_replay,
     )
     if export is not None:
         export.parent.mkdir(parents=True, exist_ok=True)

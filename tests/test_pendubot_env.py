@@ -296,3 +296,28 @@ def test_rgb_render_offscreen_with_egl():
     assert proc.returncode == 0, proc.stderr
     shape, std = proc.stdout.strip().rsplit(" ", 1)
     assert shape == "(48, 64, 3)" and float(std) > 1.0
+
+
+def test_replay_relabelling_reproduces_the_env_reward():
+    from dexray.cluster.pendubot import PendubotEnvConfig, relabel_rewards
+
+    def rollout(accel_reward):
+        env = PendubotVecEnv(num_envs=8, accel_reward=accel_reward)
+        rng = np.random.default_rng(3)
+        obs, _ = env.reset(seed=5, options={"state": target_state(0.0)})
+        rows = {"obs": [], "actions": [], "rewards": [], "next_obs": []}
+        for _ in range(60):
+            a = rng.uniform(-1, 1, (8, 1)).astype(np.float32)
+            nxt, r, *_ = env.step(100 * a)
+            for k, v in zip(rows, (obs, a, r, nxt)):
+                rows[k].append(v)
+            obs = nxt
+        return {k: np.concatenate(v) for k, v in rows.items()}
+
+    seed_run, sharp_run = rollout(None), rollout(AccelReward(theta1_weight=3.0))
+    np.testing.assert_allclose(relabel_rewards(seed_run, PendubotEnvConfig()), seed_run["rewards"], atol=1e-5)
+    relabelled = relabel_rewards(seed_run, PendubotEnvConfig(theta1_weight=3.0))
+    np.testing.assert_allclose(relabelled, sharp_run["rewards"], atol=1e-5)
+    assert relabelled.mean() < seed_run["rewards"].mean()
+    with pytest.raises(UserError):
+        relabel_rewards(seed_run, PendubotEnvConfig(rate_weight=0.3))
