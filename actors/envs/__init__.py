@@ -6,21 +6,23 @@ Entry points are strings, so registering imports nothing heavy: MuJoCo and the e
 
 import gymnasium as gym
 
+# (id, single-env entry point, vector entry point, max_episode_steps: None where the env ends episodes)
 _ENVS = (
-    ("dexray/Pendubot-v0", "pendubot:PendubotEnv", "pendubot:PendubotVecEnv"),
-    ("dexray/PendubotTorque-v0", "pendubot:PendubotTorqueEnv", "pendubot:PendubotTorqueVecEnv"),
+    ("dexray/Pendubot-v0", "pendubot:PendubotEnv", "pendubot:PendubotVecEnv", 1000),
+    ("dexray/PendubotTorque-v0", "pendubot:PendubotTorqueEnv", "pendubot:PendubotTorqueVecEnv", 1000),
+    ("dexray/Piano-v0", "piano:PianoEnv", "piano:PianoVecEnv", None),  # the song sets the horizon
 )
 
 
 def register_envs() -> None:
     """Register dexray's envs (with their batched vector entry points) unless already registered."""
-    for env_id, single, vector in _ENVS:
+    for env_id, single, vector, max_steps in _ENVS:
         if env_id not in gym.registry:
             gym.register(
                 id=env_id,
                 entry_point=f"{__name__}.{single}",
                 vector_entry_point=f"{__name__}.{vector}",
-                max_episode_steps=1000,
+                max_episode_steps=max_steps,
             )
 
 
