@@ -28,10 +28,12 @@ app.add_typer(bench_app, name="bench")
 
 def _register_subapps() -> None:
     from dexray.cluster.cluster_cli import app as cluster_app
+    from dexray.cluster.grasp_cli import app as grasp_app
     from dexray.cluster.pendubot_cli import app as pendubot_app
 
     app.add_typer(cluster_app, name="cluster", help="A local two-core Ray head: up, down, status.")
     app.add_typer(pendubot_app, name="pendubot")
+    app.add_typer(grasp_app, name="grasp")
 
 
 _register_subapps()
@@ -95,6 +97,25 @@ def bench_tqc_cmd(
         raise UserError(f"--net must be 'seed' or 'small', not {net!r}")
     env_id = "dexray/Pendubot-v0" if env == "pendubot" else env
     write_result(bench_tqc(env_id, quick=quick, net=net, solve_env_steps=solve_env_steps), json_out)
+
+
+@bench_app.command("grasp")
+def bench_grasp_cmd(
+    seconds: float = typer.Option(30.0, help="Seconds of synthesis per (hand, object) pair."),
+    baseline_seconds: float = typer.Option(30.0, help="Seconds of the baseline."),
+    workers: int = typer.Option(2, help="Grasp workers (one per core)."),
+    validate: int = typer.Option(40, "--validate", help="Grasps per pair validated in MuJoCo."),
+    json_out: Path = typer.Option(None, "--json", help="Write the result here as JSON."),
+    address: str = ADDRESS,
+) -> None:
+    """Valid grasps/s (Allegro and Shadow on the capsule) on the cluster, and a DexGraspNet-style baseline."""
+    from dexray.cluster.bench import write_result
+    from dexray.cluster.grasp_bench import bench_grasp
+    from dexray.cluster.runtime import connect
+
+    connect(address)
+    write_result(bench_grasp(seconds=seconds, workers=workers, validate_n=validate,
+                             baseline_seconds=baseline_seconds), json_out)  # fmt: skip
 
 
 @app.command()

@@ -171,6 +171,13 @@ class ContactField:
         return Path(path)
 
     @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], meta: dict) -> ContactField:
+        """Rebuild from ``arrays()`` (e.g. out of Ray's object store: read-only, zero-copy)."""
+        n_fingers = 1 + max(f for _, _, f in meta["patches"])
+        tables = [{k: arrays[f"f{f}_{k}"] for k in cls.ARRAYS} for f in range(n_fingers)]
+        return cls(tables, arrays["configs"], FieldParams(**meta["params"]), meta)
+
+    @classmethod
     def load(cls, path: str | Path) -> ContactField:
         with np.load(path) as z:
             meta = json.loads(bytes(z["meta"]).decode())

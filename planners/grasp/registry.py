@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+import trimesh
 
 from dexray.cluster.errors import UserError
 from dexray.planners.grasp.contact_field import Patch
 from dexray.planners.grasp.hand import GraspHand
 from dexray.planners.grasp.kinematics import HandKinematics
+from dexray.planners.grasp.object_surface import ObjectSurface, prepare_surface
 
 PATCH_POINTS = 48  # surface samples drawn per patch (those the patch's rules accept are kept)
 
@@ -59,6 +62,44 @@ def grasp_hand(name: str, seed: int = 0):
     return hand, asset
 
 
-@lru_cache(maxsize=8)
-def cached_grasp_hand(name: str):
-    return grasp_hand(name)
+@dataclass
+class GraspObject:
+    id: str
+    content_hash: str
+    mesh: trimesh.Trimesh  # watertight, object frame (metres)
+    parts: list[trimesh.Trimesh]  # convex collision parts, object frame
+    surface: ObjectSurface
+
+
+def geom_mesh(g) -> trimesh.Trimesh:
+    """A collision geom (dexray.assets.hands.surface.CollisionGeom) as a triangle mesh in its body frame."""
+    s = np.asarray(g.size, float)
+    if g.type == "sphere":
+        m = trimesh.creation.icosphere(subdivisions=2, radius=s[0])
+    elif g.type == "capsule":
+        m = trimesh.creation.capsule(height=2 * s[1], radius=s[0], count=[12, 12])
+    elif g.type == "cylinder":
+        m = trimesh.creation.cylinder(radius=s[0], height=2 * s[1], sections=16)
+    elif g.type == "box":
+        m = trimesh.creation.box(extents=2 * s[:3])
+    elif g.type == "ellipsoid":
+        m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        m.apply_scale(s[:3])
+    elif g.type == "mesh":
+        m = trimesh.Trimesh(np.asarray(g.vertices, float), np.asarray(g.faces), process=False).convex_hull
+    else:
+        raise UserError(f"collision geom {g.name!r} has unsupported type {g.type!r}")
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = np.asarray(g.rot, float), np.asarray(g.pos, float)
+    m.apply_transform(T)
+    return m
+
+
+@lru_cache(maxsize=32)
+def grasp_object(object_id: str) -> GraspObject:
+    """A library object id or a mesh path, with its contact surface prepared for synthesis."""
+    from dexray.assets.objects import load_object
+
+    asset = load_object(object_id)
+    parts = [geom_mesh(g) for g in asset.collision]
+    return GraspObject(asset.id, asset.content_hash, asset.mesh, parts, prepare_surface(asset.mesh))

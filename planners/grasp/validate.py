@@ -3,7 +3,7 @@
 Protocol ``dexray-squeeze-6dir-v1`` (declared, not the paper's, which publishes none):
 - the hand is fixed at the origin of its frame, gravity is off, the object is a free body of 0.1 kg with
   its convex parts as collision geoms; friction 0.6 (elliptic cones, impratio 10), timestep 4 ms,
-  implicitfast — BODex's evaluation settings;
+  implicitfast, finger servos kp = 5 N·m/rad — BODex's evaluation settings;
 - the fingers start on a pre-grasp (each contact pulled back 1 cm along the object normal, solved by
   DLS), are driven by their position actuators to the grasp, then to a squeeze that aims every contact
   ``squeeze`` m into the object, ``stage_steps`` steps per stage;
@@ -38,6 +38,7 @@ class ValidationParams:
     max_displacement: float = 0.05
     max_rotation_deg: float = 15.0
     pregrasp_offset: float = 0.01
+    kp: float = 5.0  # N·m/rad of every finger's position servo (BODex's main branch uses 5)
 
 
 def build_scene(hand_xml: str, parts: list[trimesh.Trimesh], params: ValidationParams) -> mujoco.MjModel:
@@ -63,6 +64,9 @@ def build_scene(hand_xml: str, parts: list[trimesh.Trimesh], params: ValidationP
             condim=4,
             rgba=[0.8, 0.5, 0.2, 1.0],
         )
+    for act in spec.actuators:  # position servos: gain kp, bias −kp·q
+        act.gainprm[0] = params.kp
+        act.biasprm[1] = -params.kp
     for geom in spec.geoms:
         if geom.name.startswith("object") or geom.contype or geom.conaffinity:
             geom.friction = [params.friction, 0.02, 0.0001]
