@@ -40,7 +40,7 @@ class SynthesisParams:
     placement: str = "canonical"
     search: SearchParams = field(default_factory=SearchParams)
     ik: IKParams = field(default_factory=IKParams)
-    residual_threshold: float = 0.02  # J accepted after the search (FSWO)
+    residual_threshold: float = 0.05  # J accepted after the search (FSWO); the final GSWO check decides
     max_position_error: float = 0.004  # m: IK must bring every contact this close
     standoff: float = 0.002  # m: IK aims contacts this far outside the surface
     min_normal_cos: float = 0.7

@@ -25,12 +25,13 @@ class SearchParams:
     n_contact: int = 3  # fingers that take a contact
     cos_hit: float = 0.8  # θ_hit: −ñᵀn ≥ cos_hit for a domain hit
     min_domain: int = 3  # samples a finger's domain needs to take part
-    outer: int = 3  # n_o
-    inner: int = 2  # k: proposals rounds per block
+    outer: int = 2  # n_o
+    inner: int = 1  # k: proposal rounds per block
     mu: float = 0.0  # 0: FSWO (the paper's default objective); > 0: GSWO with this friction
     # dexray's addition: contacts of different fingers at least this far apart (m), a cheap pre-filter
     # for the fingertip–fingertip collisions that otherwise dominate the hand–hand rejections
     min_separation: float = 0.02
+    finger_draws: int = 8  # finger sets tried per placement; the best-scoring start is searched
     wrench_iters: int = 15  # warm-started from the previous block's forces
 
 
@@ -158,14 +159,15 @@ class ContactSets:
     forces: np.ndarray  # [C, k, 3]
 
 
-def choose_fingers(domains: Domains, params: SearchParams, rng: np.random.Generator):
-    """A random set of ``n_contact`` fingers with big enough domains, per candidate (dropped if none)."""
+def choose_fingers(domains: Domains, params: SearchParams, rng: np.random.Generator, draws: int = 1):
+    """``draws`` random sets of ``n_contact`` fingers with big enough domains per candidate (dropped if
+    none): [C, draws, k]."""
     size = (domains.hits >= 0).sum(1)  # [B, F]
     ok = size >= params.min_domain
     keep = ok.sum(1) >= params.n_contact
-    scores = np.where(ok, rng.random(ok.shape), -1.0)[keep]
-    fingers = np.argsort(-scores, axis=1)[:, : params.n_contact]
-    return keep, np.sort(fingers, axis=1)
+    scores = np.where(ok[keep][:, None], rng.random((int(keep.sum()), draws, ok.shape[1])), -1.0)
+    fingers = np.argsort(-scores, axis=-1)[..., : params.n_contact]
+    return keep, np.sort(fingers, axis=-1)
 
 
 def search_contacts(
@@ -175,13 +177,22 @@ def search_contacts(
     params: SearchParams,
     rng: np.random.Generator,
 ) -> ContactSets:
-    keep, fingers = choose_fingers(domains, params, rng)
+    keep, draws = choose_fingers(domains, params, rng, params.finger_draws)
     P, N = domains.points[keep], domains.normals[keep]
-    C, k = fingers.shape
-    in_domain = np.take_along_axis(domains.hits[keep], fingers[:, None, :], axis=2) >= 0  # [C, S, k]
-    samples = np.argmax(np.where(in_domain, rng.random(in_domain.shape), -1.0), axis=1)  # random start
+    C, D, k = draws.shape
     center = np.einsum("cij,j->ci", placement.rot[keep], surface.center) + placement.pos[keep]
     weight = 1.0 / surface.radius**2  # λ: torques over the object's size weigh like forces
+    # the finger set: of D random sets, each with random contacts in its domains, the one scoring best
+    hits = domains.hits[keep]
+    in_domain = np.take_along_axis(hits[:, None], draws[:, :, None, :], axis=3) >= 0  # [C, D, S, k]
+    starts = np.argmax(np.where(in_domain, rng.random(in_domain.shape), -1.0), axis=2)  # [C, D, k]
+    rows_d = np.repeat(np.arange(C), D)[:, None]
+    flat = starts.reshape(-1, k)
+    first = solve_wrench(P[rows_d, flat], -N[rows_d, flat], np.repeat(center, D, axis=0), weight, params.mu,
+                         params.wrench_iters)  # fmt: skip
+    pick = np.argmin(first.residual.reshape(C, D), axis=1)
+    fingers, samples = draws[np.arange(C), pick], starts[np.arange(C), pick]
+    in_domain = in_domain[np.arange(C), pick]  # [C, S, k]
 
     def solve(rows, idx, warm):
         # forces push into the object: along the flipped outward normal
