@@ -15,6 +15,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from dexray.planners.grasp.surface import even_samples
+
 
 @dataclass
 class ObjectSurface:
@@ -61,7 +63,7 @@ def prepare_surface(
     mesh: trimesh.Trimesh, n_samples: int | None = None, k: int = 12, seed: int = 0, clearance: float = 0.02
 ) -> ObjectSurface:
     n_samples = n_samples or sample_count(mesh)
-    pts, faces = trimesh.sample.sample_surface_even(mesh, n_samples, seed=seed)
+    pts, faces = even_samples(mesh, n_samples, seed)
     normals = mesh.face_normals[faces]
     keep = reachable(mesh, pts, normals, clearance)
     pts, normals = pts[keep], normals[keep]

@@ -6,6 +6,8 @@ same geoms, so what the synthesis plans against is what MuJoCo validates against
 
 from __future__ import annotations
 
+import logging
+
 import mujoco
 import numpy as np
 import trimesh
@@ -55,6 +57,17 @@ def body_mesh(model: mujoco.MjModel, body: int) -> trimesh.Trimesh | None:
     return trimesh.util.concatenate(parts) if parts else None
 
 
+def even_samples(mesh: trimesh.Trimesh, n: int, seed: int):
+    """Poisson-disc surface samples; trimesh warns when it returns fewer than asked, which is expected."""
+    log = logging.getLogger("trimesh")
+    level = log.level
+    log.setLevel(logging.ERROR)
+    try:
+        return trimesh.sample.sample_surface_even(mesh, n, seed=seed)
+    finally:
+        log.setLevel(level)
+
+
 def sample_surface(
     mesh: trimesh.Trimesh,
     n: int,
@@ -64,7 +77,7 @@ def sample_surface(
     oversample: int = 8,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``n`` area-uniform points and outward normals whose normal is within the cone (axis, min_cos)."""
-    pts, faces = trimesh.sample.sample_surface_even(mesh, n * oversample, seed=int(rng.integers(1 << 31)))
+    pts, faces = even_samples(mesh, n * oversample, int(rng.integers(1 << 31)))
     if len(pts) < n:  # sample_surface_even may return fewer than asked for on small meshes
         pts, faces = trimesh.sample.sample_surface(mesh, n * oversample, seed=int(rng.integers(1 << 31)))
     normals = mesh.face_normals[faces]
