@@ -142,13 +142,10 @@ class GraspWorker:
         }
 
     def _table(self, unit: WorkUnit, obj, g: GraspBatch, n: int, sim: dict) -> pa.Table:
-        def lists(a):  # [n, ...] → a list column of flat float32 rows
+        def lists(a):  # [n, ...] → list<float32> rows: one schema for every hand (q and k differ)
             a = np.asarray(a[:n], np.float32).reshape(n, -1)
-            return (
-                pa.FixedSizeListArray.from_arrays(pa.array(a.ravel()), a.shape[1])
-                if n
-                else pa.array([], pa.list_(pa.float32()))
-            )
+            offsets = pa.array(np.arange(n + 1, dtype=np.int32) * a.shape[1])
+            return pa.ListArray.from_arrays(offsets, pa.array(a.ravel(), pa.float32()))
 
         return pa.table(
             {

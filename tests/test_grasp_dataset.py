@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 import ray
@@ -78,3 +79,28 @@ def test_bad_input_is_one_line():
     cmd = [DEXRAY, "grasp", "generate", "--hands", "nope", "--out", "/tmp/x"]
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "unknown hand" in r.stderr
+
+
+def test_shards_of_different_hands_share_one_schema(tmp_path):
+    from dexray.actors.grasp_worker import GraspWorker, WorkUnit
+    from dexray.cluster.dataset import ShardedDataset
+    from dexray.planners.grasp.pipeline import GraspBatch
+
+    def batch(nq, k, n=3):
+        z = np.zeros
+        quat = np.tile([1.0, 0, 0, 0], (n, 1))
+        return GraspBatch(q=np.ones((n, nq)), object_pos=z((n, 3)), object_quat=quat, fingers=z((n, k), int),
+                          contact_points=z((n, k, 3)), contact_normals=z((n, k, 3)),
+                          residual=z(n), penetration=z(n), self_penetration=z(n), position_error=z(n),
+                          contact_body=z((n, k), int), contact_local=z((n, k, 3)))  # fmt: skip
+
+    class Obj:
+        content_hash = "h"
+
+    sim = {"success": np.ones(3, bool), "directions": np.full(3, 6), "displacement": np.zeros(3)}
+    ds = ShardedDataset(tmp_path / "ds", "grasps", {"x": 1})
+    for hand, nq, k in (("allegro", 16, 2), ("dclaw", 9, 3)):
+        unit = WorkUnit(hand, "sphere", 0, 3, 0)
+        ds.write(unit.id, GraspWorker._table(None, unit, Obj(), batch(nq, k), 3, sim), {"valid": 3})
+    table = ds.read()
+    assert table.num_rows == 6 and sorted({len(q) for q in table.column("q").to_pylist()}) == [9, 16]
