@@ -11,6 +11,7 @@ _ENVS = (
     ("dexray/Pendubot-v0", "pendubot:PendubotEnv", "pendubot:PendubotVecEnv", 1000),
     ("dexray/PendubotTorque-v0", "pendubot:PendubotTorqueEnv", "pendubot:PendubotTorqueVecEnv", 1000),
     ("dexray/Piano-v0", "piano:PianoEnv", "piano:PianoVecEnv", None),  # the song sets the horizon
+    ("dexray/G1PlacePick-v0", "g1_placepick:G1PlacePickEnv", "g1_placepick:G1PlacePickVecEnv", None),
 )
 
 

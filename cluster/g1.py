@@ -1,0 +1,570 @@
+"""The G1 teacher pipeline (VIRAL stage 1): RSI demonstrations → privileged PPO → teacher policy file.
+
+`record` makes the RSI demo file with the scripted demonstrator; `train_teacher` is what
+`dexray g1 teacher train` runs: PPO (`learners.ppo`) on rollout workers (`actors.rollout`) of the
+embedded two-core cluster or any Ray cluster, checkpointed every few iterations for `--resume`, with
+metrics (cycle success, cycles, cycle time, stage reached, return) and learning-curve plots in the run
+directory. `evaluate_teacher` runs deterministic episodes from fresh starts; `bench_g1` measures the
+env's steps/s per core against plain `mj_step` of the same model in one run.
+
+PPO settings: the paper's where they fit (γ 0.998, entropy 0.01, value coefficient 1, initial noise
+std 0.5, MLP [512, 256, 128]); its learning rate 2e-5 was tuned for 32,768 envs, our batches are
+~500 steps: a fixed 1e-4. (rsl_rl's adaptive-KL rule, target 0.01, ended every update at its 1e-5
+floor, oscillating within the update; with 31 action dimensions at σ = 0.5 one update's KL was
+≈ 0.017 there and ≈ 0.019 at the fixed 1e-4, measured in two short runs.) GAE λ 0.95, clip 0.2,
+5 epochs × 4 minibatches, 64 steps per env per iteration (the digest leaves these open).
+"""
+
+from __future__ import annotations
+
+import math
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dexray.cluster.errors import UserError
+from dexray.learners.ppo import PPOConfig
+
+POLICY_FORMAT = "dexray-g1-teacher/1"
+EPISODE_KEYS = ("cycles", "cycles_attempted", "cycle_time_s", "stage_reached", "failed", "bootstrap_failed")
+
+
+def _paper_ppo() -> PPOConfig:
+    return PPOConfig(
+        hidden=[512, 256, 128],
+        lr=1e-4,
+        schedule="fixed",
+        gamma=0.998,
+        lam=0.95,
+        entropy_coef=0.01,
+        value_loss_coef=1.0,
+        init_std=0.5,
+        epochs=5,
+        mini_batches=4,
+    )
+
+
+@dataclass
+class G1EnvConfig:
+    """The env options a teacher run sets (`dexray.actors.envs.g1_placepick.G1PlacePickConfig`)."""
+
+    scene_seed: int = 0
+    objects: list[str] = field(
+        default_factory=lambda: [
+            "cylinder",
+            "can",
+            "bottle",
+            "box",
+            "tall_prism",
+            "spray_can",
+            "hex_prism",
+            "spool",
+        ]
+    )
+    action_mode: str = "delta"
+    demos: str = ""  # RSI demo file; empty: no RSI (fresh starts only, the ablation)
+    rsi_fraction: float = 1.0
+    max_cycles: int = 3
+    max_seconds: float = 90.0
+    reward_scale: float = 0.05  # episode returns of O(10) at γ = 0.998 (PPO here does not normalise values)
+
+    def env_kwargs(self) -> dict:
+        kw = {
+            "scene_seed": self.scene_seed,
+            "objects": tuple(self.objects),
+            "action_mode": self.action_mode,
+            "max_cycles": self.max_cycles,
+            "max_seconds": self.max_seconds,
+            "reward": {"scale": self.reward_scale},
+        }
+        if self.demos:
+            kw["rsi_path"] = str(Path(self.demos).expanduser().resolve())
+            kw["rsi_fraction"] = self.rsi_fraction
+        return kw
+
+
+@dataclass
+class TeacherTrainConfig:
+    name: str = "teacher"
+    env: G1EnvConfig = field(default_factory=G1EnvConfig)
+    num_workers: int = 2
+    envs_per_worker: int = 4
+    steps_per_iteration: int = 64
+    total_env_steps: int = 5_000_000
+    worker_cpus: float = 1.0
+    checkpoint_every: int = 10  # iterations
+    episode_window: int = 50  # finished episodes behind the logged success rates
+    eval_episodes: int = 4  # deterministic fresh-start episodes at the end (0: none)
+    seed: int = 0
+    ppo: PPOConfig = field(default_factory=_paper_ppo)
+
+
+def current_command() -> str:
+    return (
+        shlex.join(["dexray", *sys.argv[1:]]) if sys.argv and sys.argv[0].endswith("dexray") else "python API"
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Demonstrations
+
+
+def record(
+    out: str | Path,
+    num_demos: int = 200,
+    seed: int = 0,
+    cycles_per_demo: int = 1,
+    env: G1EnvConfig | None = None,
+):
+    """Record `num_demos` successful scripted demonstrations into the RSI file `out`; returns its stats."""
+    from dexray.actors.envs.g1_rsi import record_demos
+    from dexray.cluster.progress import progress
+
+    env = env or G1EnvConfig()
+    kwargs = {
+        k: v for k, v in env.env_kwargs().items() if k not in ("rsi_path", "rsi_fraction", "max_cycles")
+    }
+    with progress(num_demos, "G1 demonstrations") as bar:
+        demos, stats = record_demos(
+            num_demos,
+            seed=seed,
+            env_kwargs=kwargs,
+            cycles_per_demo=cycles_per_demo,
+            bar=bar,
+            command=current_command(),
+        )
+    demos.save(out)
+    return stats
+
+
+# ---------------------------------------------------------------------------------------------
+# The teacher policy file
+
+
+class TeacherPolicy:
+    """The trained teacher: the actor MLP (ELU) in numpy, with the layout it was trained on.
+
+    `act(obs)` takes the env's teacher observation [243] or [B, 243] and returns the deterministic
+    action (the Gaussian's mean, clipped to [−1, 1]). `load` refuses a file of another observation
+    layout (the student distils through this interface, see `g1_obs`).
+    """
+
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], meta: dict):
+        self.layers, self.meta = layers, meta
+
+    @classmethod
+    def from_actor_state(cls, state: dict, meta: dict) -> TeacherPolicy:
+        names = sorted(
+            {k.rsplit(".", 1)[0] for k in state if k.startswith("actor.")}, key=lambda s: int(s.split(".")[1])
+        )
+        layers = [
+            (
+                np.asarray(state[f"{n}.weight"], dtype=np.float32).T.copy(),
+                np.asarray(state[f"{n}.bias"], dtype=np.float32),
+            )
+            for n in names
+        ]
+        return cls(layers, meta)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32)
+        for i, (w, b) in enumerate(self.layers):
+            x = x @ w + b
+            if i < len(self.layers) - 1:
+                x = np.where(x > 0, x, np.expm1(np.minimum(x, 0.0)))  # ELU
+        return np.clip(x, -1.0, 1.0)
+
+    def save(self, path: str | Path) -> Path:
+        import json
+
+        from dexray.cluster.rundir import atomic_path
+
+        arrays = {}
+        for i, (w, b) in enumerate(self.layers):
+            arrays[f"w{i}"], arrays[f"b{i}"] = w, b
+        path = Path(path)
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:
+            np.savez(f, meta=np.array(json.dumps(self.meta)), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> TeacherPolicy:
+        import json
+
+        from dexray.actors.envs.g1_obs import ACTION_DIM, OBS_LAYOUT, TEACHER_DIM
+
+        path = Path(path)
+        if not path.is_file():
+            raise UserError(f"teacher policy not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                n = sum(1 for k in z.files if k.startswith("w"))
+                layers = [(z[f"w{i}"], z[f"b{i}"]) for i in range(n)]
+        except (OSError, ValueError, KeyError, json.JSONDecodeError) as err:
+            raise UserError(f"{path} is not a dexray G1 teacher policy ({type(err).__name__})") from None
+        if meta.get("format") != POLICY_FORMAT:
+            raise UserError(
+                f"{path}: policy format {meta.get('format')!r}, this dexray reads {POLICY_FORMAT!r}"
+            )
+        if meta.get("obs_layout") != OBS_LAYOUT or layers[0][0].shape[0] != TEACHER_DIM:
+            raise UserError(
+                f"{path} was trained on observation layout {meta.get('obs_layout')!r} "
+                f"({layers[0][0].shape[0]} inputs); this env is {OBS_LAYOUT!r} ({TEACHER_DIM})"
+            )
+        if layers[-1][0].shape[1] != ACTION_DIM:
+            raise UserError(f"{path} outputs {layers[-1][0].shape[1]} actions, this env takes {ACTION_DIM}")
+        return cls(layers, meta)
+
+
+def _policy_meta(cfg: TeacherTrainConfig, command: str, extra: dict | None = None) -> dict:
+    from dexray.actors.envs.g1_obs import ACTION_NAMES, OBS_LAYOUT, TEACHER_DIM
+    from dexray.actors.envs.g1_placepick import ENV_ID, TASK_VERSION
+    from dexray.assets.g1.scene import SCENE_VERSION
+
+    return {
+        "format": POLICY_FORMAT,
+        "env_id": ENV_ID,
+        "obs_layout": OBS_LAYOUT,
+        "obs_dim": TEACHER_DIM,
+        "action_names": list(ACTION_NAMES),
+        "action_mode": cfg.env.action_mode,
+        "scene_version": SCENE_VERSION,
+        "task_version": TASK_VERSION,
+        "hidden": list(cfg.ppo.hidden),
+        "activation": "elu",
+        "command": command,
+        **(extra or {}),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Evaluation
+
+
+def evaluate_teacher(
+    act, episodes: int = 4, max_cycles: int = 3, seed: int = 10_000, env_kwargs: dict | None = None
+) -> dict:
+    """Deterministic episodes from fresh starts: cycle success, consecutive cycles, cycle time.
+
+    `act` maps a teacher observation to an action (a `TeacherPolicy.act`), or is the string
+    ``"scripted"`` for the scripted demonstrator.
+    """
+    from dexray.actors.envs.g1_demo import ScriptedDemonstrator
+    from dexray.actors.envs.g1_placepick import G1PlacePickEnv
+
+    kwargs = {
+        **(env_kwargs or {}),
+        "max_cycles": max_cycles,
+        "rsi_path": None,
+        "max_seconds": 30.0 * (max_cycles + 1),
+    }
+    kwargs.pop("rsi_fraction", None)
+    env = G1PlacePickEnv(**kwargs)
+    demo = ScriptedDemonstrator() if act == "scripted" else None
+    rows = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        if demo is not None:
+            demo.reset(env)
+        while True:
+            a = demo(env) if demo is not None else act(obs)
+            obs, _, term, trunc, info = env.step(a)
+            if term or trunc:
+                rows.append(info["metrics"])
+                break
+    return summarize_episodes(rows)
+
+
+def summarize_episodes(rows: list[dict]) -> dict:
+    """Cycle success = completed / attempted counted cycles over all episodes; NaN where undefined."""
+    if not rows:
+        return {"episodes": 0}
+    cycles = np.array([r["cycles"] for r in rows])
+    attempted = np.array([r["cycles_attempted"] for r in rows])
+    times = [r["cycle_time_s"] for r in rows if np.isfinite(r["cycle_time_s"])]
+    return {
+        "episodes": len(rows),
+        "cycle_success": float(cycles.sum() / attempted.sum()) if attempted.sum() else math.nan,
+        "cycles": float(cycles.sum()),
+        "cycles_attempted": float(attempted.sum()),
+        "consecutive_cycles_mean": float(cycles.mean()),
+        "consecutive_cycles_max": float(cycles.max()),
+        "cycle_time_s": float(np.mean(times)) if times else math.nan,
+        "bootstrap_failures": float(sum(r["bootstrap_failed"] for r in rows)),
+        "episode_success": float(np.mean([not r["failed"] for r in rows])),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Training
+
+
+def _episode_rows(episodes: dict[str, np.ndarray]) -> list[dict]:
+    n = len(episodes.get("return", []))
+    return [
+        {k: float(episodes[k][i]) for k in ("return", "length", *EPISODE_KEYS) if k in episodes}
+        for i in range(n)
+    ]
+
+
+def _window_stats(window: list[dict]) -> dict[str, float]:
+    if not window:
+        return {}
+    cycles = sum(r.get("cycles", 0.0) for r in window)
+    attempted = sum(r.get("cycles_attempted", 0.0) for r in window)
+    times = [r["cycle_time_s"] for r in window if np.isfinite(r.get("cycle_time_s", math.nan))]
+    out = {
+        "episode/return_mean": float(np.mean([r["return"] for r in window])),
+        "episode/length_mean": float(np.mean([r["length"] for r in window])),
+        "episode/cycles_mean": float(np.mean([r.get("cycles", 0.0) for r in window])),
+        "episode/stage_reached_mean": float(np.mean([r.get("stage_reached", 0.0) for r in window])),
+        "episode/failed": float(np.mean([r.get("failed", 0.0) for r in window])),
+    }
+    out["episode/cycle_success"] = cycles / attempted if attempted else 0.0
+    if times:
+        out["episode/cycle_time_s"] = float(np.mean(times))
+    return out
+
+
+def train_teacher(
+    cfg: TeacherTrainConfig,
+    run_root: str = "runs",
+    resume: str | None = None,
+    address: str | None = None,
+    max_seconds: float | None = None,
+    command: str | None = None,
+):
+    """Train the privileged teacher; returns (run directory, policy path, final evaluation)."""
+    import ray
+    import torch
+
+    from dexray.actors.envs.g1_obs import ACTION_DIM, OBS_LAYOUT, TEACHER_DIM
+    from dexray.actors.envs.g1_placepick import ENV_ID, G1PlacePickConfig
+    from dexray.actors.rollout import PolicySpec, remote_rollout_worker
+    from dexray.cluster.config import save_config
+    from dexray.cluster.metrics import MetricsLogger
+    from dexray.cluster.onpolicy import concat_batches
+    from dexray.cluster.progress import progress
+    from dexray.cluster.rundir import RunDir, load_latest_checkpoint, save_checkpoint
+    from dexray.cluster.runtime import Demand, check_fits, connect
+    from dexray.learners.ppo import PPO
+
+    command = command or current_command()
+    env_kwargs = cfg.env.env_kwargs()
+    G1PlacePickConfig.from_kwargs(**dict(env_kwargs))  # bad env options fail before the cluster starts
+    if cfg.env.demos:
+        from dexray.actors.envs.g1_rsi import DemoSet
+
+        DemoSet.load(env_kwargs["rsi_path"])  # a missing or mismatched demo file is a one-line error here
+    torch.set_num_threads(1)
+    state = None
+    if resume:
+        run = RunDir.open(resume)
+        found = load_latest_checkpoint(run, weights_only=False)
+        if found is None:
+            raise UserError(f"{resume} has no checkpoint to resume from")
+        state = found[1]
+        if state.get("obs_layout") != OBS_LAYOUT or state.get("obs_dim") != TEACHER_DIM:
+            raise UserError(
+                f"{resume}: its checkpoint is for observation layout {state.get('obs_layout')!r} "
+                f"({state.get('obs_dim')} inputs), this env is {OBS_LAYOUT!r} ({TEACHER_DIM})"
+            )
+    else:
+        run = RunDir.create("g1", cfg.name, root=run_root)
+    save_config(cfg, run.config_path)
+    connect(address)
+    check_fits([Demand("g1 rollout worker", {"CPU": cfg.worker_cpus}, cfg.num_workers)])
+    ppo = PPO(TEACHER_DIM, ACTION_DIM, cfg.ppo, seed=cfg.seed)
+    env_steps, iteration, window = 0, 0, []
+    if state is not None:
+        ppo.load_state_dict(state["learner"])
+        env_steps, iteration, window = int(state["env_steps"]), int(state["iteration"]), list(state["window"])
+    spec = PolicySpec(kind="gaussian_ac", hidden=list(cfg.ppo.hidden))
+    cls = remote_rollout_worker(num_cpus=cfg.worker_cpus)
+    seed = cfg.seed + 7919 * iteration  # a resumed run does not replay its first episodes
+    workers = [
+        cls.options(scheduling_strategy="SPREAD").remote(
+            ENV_ID, cfg.envs_per_worker, spec, seed=seed, worker_index=i, env_kwargs=env_kwargs
+        )
+        for i in range(cfg.num_workers)
+    ]
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            run,
+            env_steps,
+            {
+                "learner": ppo.state_dict(),
+                "env_steps": env_steps,
+                "iteration": iteration,
+                "window": window,
+                "obs_layout": OBS_LAYOUT,
+                "obs_dim": TEACHER_DIM,
+            },
+        )
+
+    started = time.monotonic()
+    try:
+        with (
+            MetricsLogger(run) as logger,
+            progress(cfg.total_env_steps, "G1 teacher PPO", start=env_steps) as bar,
+        ):
+            while env_steps < cfg.total_env_steps:
+                if max_seconds is not None and time.monotonic() - started > max_seconds:
+                    break
+                t0 = time.monotonic()
+                weights = ray.put(ppo.get_weights())
+                refs = []
+                for w in workers:
+                    w.set_weights.remote(weights, iteration)
+                    refs.append(w.sample.remote(cfg.steps_per_iteration))
+                batches = []
+                for ref in refs:
+                    try:
+                        batches.append(ray.get(ref))
+                    except ray.exceptions.RayActorError:
+                        continue  # restarted by Ray; it gets the weights again next iteration
+                if not batches:
+                    continue
+                batch = concat_batches(batches)
+                sample_s = time.monotonic() - t0
+                stats = ppo.update(batch)
+                env_steps += batch.env_steps
+                iteration += 1
+                window = (window + _episode_rows(batch.episodes))[-cfg.episode_window :]
+                row = {
+                    "iteration": iteration,
+                    "train/reward_mean": float(batch.rewards.mean()),
+                    "train/std": float(ppo.policy.log_std.detach().exp().mean()),
+                    "time/sample_s": sample_s,
+                    "time/update_s": time.monotonic() - t0 - sample_s,
+                    "time/env_steps_per_s": batch.env_steps / max(sample_s, 1e-9),
+                    **{f"train/{k}": v for k, v in stats.items()},
+                    **_window_stats(window),
+                }
+                logger.log(env_steps, **row)
+                bar.advance(
+                    batch.env_steps,
+                    success=row.get("episode/cycle_success", float("nan")),
+                    ret=row.get("episode/return_mean", float("nan")),
+                )
+                if iteration % cfg.checkpoint_every == 0:
+                    checkpoint()
+        checkpoint()
+    finally:
+        for w in workers:
+            ray.kill(w)
+    policy = TeacherPolicy.from_actor_state(
+        {k: v.detach().numpy() for k, v in ppo.policy.state_dict().items()},
+        _policy_meta(cfg, command, {"env_steps": env_steps, "iterations": iteration}),
+    )
+    final = {}
+    if cfg.eval_episodes > 0:
+        kwargs = {k: v for k, v in env_kwargs.items() if k not in ("rsi_path", "rsi_fraction")}
+        final = evaluate_teacher(policy.act, cfg.eval_episodes, cfg.env.max_cycles, env_kwargs=kwargs)
+    policy.meta["eval"] = final
+    path = policy.save(run.path / "teacher.npz")
+    write_report(run, cfg, env_steps, iteration, final, command)
+    return run, path, final
+
+
+def write_report(
+    run, cfg: TeacherTrainConfig, env_steps: int, iterations: int, final: dict, command: str
+) -> None:
+    from dexray.cluster.metrics import read_metrics_csv
+    from dexray.cluster.plots import plot_learning_curves
+    from dexray.cluster.rundir import atomic_write_text
+
+    keys = [
+        "episode/cycle_success",
+        "episode/cycles_mean",
+        "episode/stage_reached_mean",
+        "episode/return_mean",
+    ]
+    try:
+        cols = read_metrics_csv(run.metrics_csv)
+    except (OSError, UserError):
+        cols = {}
+    keys = [k for k in keys if k in cols and np.isfinite(cols[k]).any()]
+    if keys:
+        plot_learning_curves(run.metrics_csv, run.plots_dir / "learning_curves.png", keys, x="step")
+    lines = [
+        f"# G1 teacher {cfg.name}",
+        "",
+        f"- env steps: {env_steps}, PPO iterations: {iterations}, "
+        f"workers: {cfg.num_workers} × {cfg.envs_per_worker} envs",
+        f"- RSI: {cfg.env.demos or 'off'}; actions: {cfg.env.action_mode}; "
+        f"objects: {', '.join(cfg.env.objects)}",
+        f"- policy: `{run.path / 'teacher.npz'}` (command: `{command}`)",
+        "",
+        "| evaluation (deterministic, fresh starts) | value |",
+        "|---|---|",
+        *[f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |" for k, v in final.items()],
+    ]
+    atomic_write_text(run.report_path, "\n".join(lines) + "\n")
+
+
+# ---------------------------------------------------------------------------------------------
+# Benchmark
+
+
+def bench_g1(seconds: float = 5.0, policy: str | None = None, episodes: int = 4, max_cycles: int = 3) -> dict:
+    """Env steps/s of the teacher env per core against plain mj_step of the same model, in one run,
+    plus cycle metrics of `policy` (a teacher file) and of the scripted demonstrator.
+
+    Rates are per CPU second of this process (what a core delivers on a shared machine); wall-clock
+    rates are reported beside them.
+    """
+    import mujoco
+
+    from dexray.actors.envs.g1_placepick import G1PlacePickEnv
+
+    env = G1PlacePickEnv()
+    env.reset(seed=0)
+    m, d = env.model, env.data
+    hold = np.zeros(env.action_space.shape, dtype=np.float32)
+
+    def timed(fn) -> tuple[int, float, float]:
+        n, wall0, cpu0 = 0, time.perf_counter(), time.process_time()
+        while time.process_time() - cpu0 < seconds:
+            n += fn()
+        return n, time.perf_counter() - wall0, time.process_time() - cpu0
+
+    def plain() -> int:
+        mujoco.mj_step(m, d, nstep=100)
+        return 100
+
+    def env_steps() -> int:
+        for _ in range(10):
+            _, _, term, trunc, _ = env.step(hold)
+            if term or trunc:
+                env.reset()
+        return 10
+
+    n_plain, wall_plain, cpu_plain = timed(plain)
+    env.reset(seed=1)
+    n_env, wall_env, cpu_env = timed(env_steps)
+    physics_per_env_step = env.n_control * env.n_sub
+    result = {
+        "mj_step_per_s": n_plain / cpu_plain,
+        "env_steps_per_s": n_env / cpu_env,
+        "mj_step_per_wall_s": n_plain / wall_plain,
+        "env_steps_per_wall_s": n_env / wall_env,
+        "physics_steps_per_env_step": physics_per_env_step,
+        "env_physics_steps_per_s": n_env * physics_per_env_step / cpu_env,
+        "env_overhead_vs_mj_step": (n_plain / cpu_plain) / (n_env * physics_per_env_step / cpu_env),
+        "policy_dt_s": env.cfg.policy_dt,
+    }
+    demo = evaluate_teacher("scripted", episodes, max_cycles)
+    result.update({f"demonstrator_{k}": v for k, v in demo.items()})
+    teacher = evaluate_teacher(TeacherPolicy.load(policy).act, episodes, max_cycles) if policy else {}
+    result["teacher_policy"] = policy
+    result["teacher_cycle_success"] = teacher.get("cycle_success")
+    result["consecutive_cycles"] = teacher.get("consecutive_cycles_max")
+    result["cycle_time_s"] = teacher.get("cycle_time_s")
+    return result

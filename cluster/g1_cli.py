@@ -1,0 +1,116 @@
+"""`dexray g1 ...`: the G1 loco-manipulation pipeline (VIRAL). `dexray g1 teacher demos|train|eval`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from dexray.cluster.errors import UserError
+
+app = typer.Typer(
+    help="G1 loco-manipulation (VIRAL): privileged teacher over the WBC command API.", no_args_is_help=True
+)
+teacher_app = typer.Typer(
+    help="The privileged teacher: RSI demonstrations, PPO training, evaluation.", no_args_is_help=True
+)
+app.add_typer(teacher_app, name="teacher")
+
+
+@teacher_app.command("demos")
+def demos_cmd(
+    out: Path = typer.Option(..., "--out", help="Write the RSI demo file here (.npz)."),
+    num: int = typer.Option(200, "--num", help="Successful demonstrations to keep."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first fresh start (attempt k uses seed + k)."),
+    cycles: int = typer.Option(
+        1, "--cycles", help="Counted cycles per demonstration (after the first pick)."
+    ),
+) -> None:
+    """Record scripted demonstrations (privileged state) as RSI snapshots; prints the demonstrator's stats."""
+    from dexray.cluster.g1 import record
+
+    if num < 1 or cycles < 1:
+        raise UserError("--num and --cycles must be at least 1")
+    stats = record(out, num_demos=num, seed=seed, cycles_per_demo=cycles)
+    print(json.dumps(stats, indent=2, default=float))
+    print(f"demos: {out}")
+
+
+@teacher_app.command("train")
+def train_cmd(
+    config: Path = typer.Option(None, "--config", help="YAML file overriding the defaults."),
+    set_: list[str] = typer.Option([], "--set", help="Override one key, e.g. --set num_workers=1."),
+    demos: Path = typer.Option(None, "--demos", help="RSI demo file (sets env.demos); none: no RSI."),
+    resume: Path = typer.Option(None, "--resume", help="Continue the run in this run directory."),
+    run_root: Path = typer.Option(Path("runs"), "--run-root", help="Where run directories are created."),
+    max_minutes: float = typer.Option(None, "--max-minutes", help="Stop (and checkpoint) after this long."),
+    address: str = typer.Option(None, "--address", help="Ray cluster; default RAY_ADDRESS, else embedded."),
+) -> None:
+    """Train the privileged PPO teacher on rollout workers; writes teacher.npz, metrics, plots, report."""
+    from dexray.cluster.config import load_config
+    from dexray.cluster.g1 import TeacherTrainConfig, train_teacher
+
+    overrides = list(set_) + ([f"env.demos={demos}"] if demos else [])
+    if resume is not None:
+        config = config or Path(resume) / "config.yaml"
+        if not Path(config).is_file():
+            raise UserError(f"{resume} is not a G1 teacher run directory (no config.yaml)")
+    cfg = load_config(TeacherTrainConfig, config, overrides)
+    run, path, final = train_teacher(
+        cfg,
+        run_root=str(run_root),
+        resume=str(resume) if resume else None,
+        address=address,
+        max_seconds=max_minutes * 60 if max_minutes else None,
+    )
+    print(json.dumps(final, indent=2, default=float))
+    print(f"run directory: {run.path}\npolicy: {path}\nreport: {run.report_path}")
+
+
+@teacher_app.command("eval")
+def eval_cmd(
+    policy: str = typer.Option(..., "--policy", help="A teacher.npz, or 'scripted' for the demonstrator."),
+    episodes: int = typer.Option(10, "--episodes", help="Fresh-start episodes."),
+    cycles: int = typer.Option(3, "--cycles", help="Cycles per episode (one long episode: e.g. 20)."),
+    seed: int = typer.Option(10_000, "--seed"),
+    json_out: Path = typer.Option(None, "--json", help="Write the metrics here as JSON."),
+) -> None:
+    """Deterministic fresh-start episodes: cycle success, consecutive cycles, cycle time."""
+    from dexray.cluster.g1 import TeacherPolicy, evaluate_teacher
+    from dexray.cluster.rundir import atomic_write_text
+
+    act = "scripted" if policy == "scripted" else TeacherPolicy.load(policy).act
+    text = json.dumps(evaluate_teacher(act, episodes, cycles, seed=seed), indent=2, default=float)
+    if json_out is not None:
+        atomic_write_text(json_out, text + "\n")
+    print(text)
+
+
+def bench_g1_cmd(
+    seconds: float = typer.Option(5.0, help="CPU seconds measured per configuration."),
+    policy: str = typer.Option(None, "--policy", help="A teacher.npz to evaluate as well."),
+    episodes: int = typer.Option(4, "--episodes", help="Fresh-start episodes per evaluated controller."),
+    cycles: int = typer.Option(3, "--cycles", help="Cycles per episode."),
+    json_out: Path = typer.Option(None, "--json", help="Write the result here as JSON."),
+) -> None:
+    """G1 teacher env steps/s per core vs plain mj_step in one run, and cycle metrics (`dexray bench g1`)."""
+    from dexray.cluster.bench import write_result
+    from dexray.cluster.g1 import bench_g1
+
+    write_result(bench_g1(seconds=seconds, policy=policy, episodes=episodes, max_cycles=cycles), json_out)
+
+
+def main() -> None:
+    """`python -m dexray.cluster.g1_cli ...` (until `dexray g1` is wired): user mistakes exit 2."""
+    import sys
+
+    try:
+        app()
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()
