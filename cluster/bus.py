@@ -153,8 +153,16 @@ class Outbox(Generic[M]):
     """A publisher of one message type that numbers messages (seq 0, 1, 2, ...) and stamps them."""
 
     def __init__(
-        self, session: zenoh.Session, key_expr: str, codec: Codec[M], *, realtime: bool = False
+        self,
+        session: zenoh.Session,
+        key_expr: str,
+        codec: Codec[M],
+        *,
+        realtime: bool = False,
+        block: bool = False,
     ) -> None:
+        """``block``: wait instead of dropping when the link is congested (lockstep streams, where every
+        message counts); the default drops, so a slow reader never stalls a real-time publisher."""
         self.codec = codec
         self.seq = 0
         self._pub = session.declare_publisher(
@@ -162,7 +170,7 @@ class Outbox(Generic[M]):
             encoding=zenoh.Encoding(codec.bus_encoding),
             express=realtime,
             priority=zenoh.Priority.REAL_TIME if realtime else zenoh.Priority.DATA,
-            congestion_control=zenoh.CongestionControl.DROP,
+            congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
         )
 
     def publish(self, msg: M) -> M:

@@ -32,11 +32,13 @@ def _register_subapps() -> None:
     from dexray.cluster.g1_cli import bench_g1_cmd
     from dexray.cluster.grasp_cli import app as grasp_app
     from dexray.cluster.pendubot_cli import app as pendubot_app
+    from dexray.cluster.piano_cli import app as piano_app
 
     app.add_typer(cluster_app, name="cluster", help="A local two-core Ray head: up, down, status.")
     app.add_typer(pendubot_app, name="pendubot")
     app.add_typer(grasp_app, name="grasp")
     app.add_typer(g1_app, name="g1")
+    app.add_typer(piano_app, name="piano")
     bench_app.command("g1")(bench_g1_cmd)
 
 

@@ -7,6 +7,7 @@ by Ray and that iteration simply uses the batches that arrived.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -60,14 +61,24 @@ def train_onpolicy(
     logger=None,
     bar=None,
     on_iteration: Callable[[int, dict], None] | None = None,
+    ppo: PPO | None = None,
+    start_iteration: int = 0,
+    start_env_steps: int = 0,
+    max_seconds: float | None = None,
 ) -> tuple[PPO, list[dict]]:
+    """Run iterations ``start_iteration … cfg.iterations − 1``; returns the learner and the rows logged.
+
+    Pass ``ppo`` to train a learner the caller holds (one restored from a checkpoint, for ``--resume``,
+    or one whose state ``on_iteration`` saves); rows also carry the mean of every per-episode metric the
+    env reports (``episode/<name>_mean``, e.g. the piano's F1). ``max_seconds`` ends training early.
+    """
     torch.set_num_threads(1)
     check_fits([Demand("worker", {"CPU": cfg.worker_cpus}, cfg.num_workers)])
     probe = make_vector_env(env_id, 1, seed=cfg.seed, env_kwargs=env_kwargs)
     obs_dim = int(np.prod(probe.single_observation_space.shape))
     act_dim = int(np.prod(probe.single_action_space.shape))
     probe.close()
-    ppo = PPO(obs_dim, act_dim, cfg.ppo, seed=cfg.seed)
+    ppo = ppo if ppo is not None else PPO(obs_dim, act_dim, cfg.ppo, seed=cfg.seed)
     spec = PolicySpec(kind="gaussian_ac", hidden=list(cfg.ppo.hidden))
     cls = remote_rollout_worker(num_cpus=cfg.worker_cpus)
     workers = [
@@ -76,8 +87,11 @@ def train_onpolicy(
         )
         for i in range(cfg.num_workers)
     ]
-    history, env_steps = [], 0
-    for it in range(cfg.iterations):
+    history, env_steps = [], start_env_steps
+    start = time.monotonic()
+    for it in range(start_iteration, cfg.iterations):
+        if max_seconds is not None and time.monotonic() - start > max_seconds:
+            break
         weights_ref = ray.put(ppo.get_weights())
         refs = []
         for w in workers:
@@ -96,6 +110,9 @@ def train_onpolicy(
         row = {"env_steps": env_steps, **{f"train/{k}": v for k, v in ppo.update(batch).items()}}
         if len(batch.episodes.get("return", [])):
             row["episode/return_mean"] = float(batch.episodes["return"].mean())
+            for key, values in batch.episodes.items():
+                if key not in ("return", "length") and len(values):
+                    row[f"episode/{key}_mean"] = float(np.mean(values))
         history.append(row)
         if logger is not None:
             logger.log(env_steps, **row)

@@ -39,20 +39,41 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
-class CriticEnsemble(nn.Module):
-    """``n`` critics Q(s, a) → ``[B, n, out]``; ``out`` = quantiles for TQC, 1 for TD3."""
+class EnsembleLayerNorm(nn.Module):
+    """Layer normalisation of ``[n, B, d]`` over ``d`` with each member's own gain and bias."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: list[int], n: int, out: int = 1):
+    def __init__(self, n: int, d: int):
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(n, 1, d))
+        self.bias = nn.Parameter(torch.zeros(n, 1, d))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return nn.functional.layer_norm(x, x.shape[-1:]) * self.weight + self.bias
+
+
+class CriticEnsemble(nn.Module):
+    """``n`` critics Q(s, a) → ``[B, n, out]``; ``out`` = quantiles for TQC, 1 for TD3.
+
+    ``layer_norm``: normalise every hidden layer before its ReLU (the HandelBot code's residual critics),
+    which keeps Q from extrapolating wildly when a small replay covers few actions.
+    """
+
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden: list[int], n: int, out: int = 1, layer_norm: bool = False
+    ):
         super().__init__()
         sizes = [obs_dim + act_dim, *hidden, out]
         self.n = n
         self.layers = nn.ModuleList(EnsembleLinear(n, a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+        self.norms = nn.ModuleList(EnsembleLayerNorm(n, b) for b in hidden) if layer_norm else None
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         x = torch.cat([obs, act], dim=-1).unsqueeze(0).expand(self.n, -1, -1)
         for i, layer in enumerate(self.layers):
             x = layer(x)
             if i < len(self.layers) - 1:
+                if self.norms is not None:
+                    x = self.norms[i](x)
                 x = torch.relu(x)
         return x.transpose(0, 1)  # [B, n, out]
 

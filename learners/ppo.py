@@ -122,7 +122,7 @@ class PPO:
                 torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
                 self.opt.step()
                 for key, val in zip(stats, (surrogate, value_loss, entropy, kl)):
-                    stats[key] += float(val)
+                    stats[key] += float(val.detach())
                 steps += 1
         self.updates += 1
         return {**{k: v / steps for k, v in stats.items()}, "lr": self.lr}

@@ -27,6 +27,7 @@ class TD3Config:
     noise_clip: float = 0.5
     policy_delay: int = 2
     exploration_noise: float = 0.1  # used by rollout workers (Gaussian on the tanh output)
+    layer_norm: bool = False  # layer-normalised critics (HandelBot's residual TD3)
 
 
 class TD3:
@@ -35,7 +36,7 @@ class TD3:
         torch.manual_seed(seed)
         self.actor = DeterministicActor(obs_dim, act_dim, cfg.actor_hidden)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
-        self.critic = CriticEnsemble(obs_dim, act_dim, cfg.critic_hidden, n=2)
+        self.critic = CriticEnsemble(obs_dim, act_dim, cfg.critic_hidden, n=2, layer_norm=cfg.layer_norm)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr)

@@ -5,7 +5,8 @@ a delta joint-position command for 20 physics steps of 5 ms (the public code's 2
 the path scripted from the score (mean y / minimum x of the sounding notes, ``songs.wrist_path``); the
 policy commands the fingers only.
 
-Action (30,) rad in [−0.1, 0.1]: deltas for lateral, flex-1, flex-2 of thumb … pinky, right hand then left;
+Action (30,) rad in [−0.1, 0.1]: deltas for lateral, flex-1, flex-2 of thumb … pinky, right hand then left
+(``action_fingers="index,middle,ring"``: only those fingers, 18 values, the others hold);
 the servo target is the current joint position plus the delta (ManiSkill's delta mode, as the public code),
 clipped to the joint range. The last joint of each finger is held at 1 rad.
 
@@ -19,8 +20,13 @@ Reward (the digest's form of RoboPianist's terms, HandelBot's 0.7 / 0.3 weights)
         + coef_finger·mean_assigned tol(‖fingertip − key press point‖, (0, 1 cm), 10 cm)
         − min(1, coef_energy·Σ|τ·q̇|) − coef_action_l1·‖a / 0.1‖₁ / 30,
 with g the gaussian tolerance RoboPianist uses (bounds (0, 0.05), margin 0.5; ``key_shaping="binary"`` gives
-the public code's activation indicator). The key and fingering terms lie in [0, 1] and the energy term in
-[−1, 0], so r ∈ [−1 − coef_action_l1, coef_key + coef_finger] = [−1, 2] by default.
+the public code's activation indicator; ``fingering_bounds`` / ``fingering_margin`` set the 1 cm / 10 cm).
+The key and fingering terms lie in [0, 1] and the energy term in [−1, 0], so
+r ∈ [−1 − coef_action_l1, coef_key + coef_finger] = [−1, 2] by default.
+
+``stagger_start`` (vector env): a full reset starts env i at frame i·T/N of the song, so the envs are out of
+step and every batch of a rollout worker covers the whole song instead of one window of it (Stage 0 training;
+later episodes start at frame 0).
 
 At the episode's end ``info["metrics"]`` holds the task metrics of the public code's evaluation: precision,
 recall and F1 over the flattened (frame × key) matrices of activation vs goal, with zero_division = 1, overall
@@ -132,6 +138,7 @@ class _PianoBatch:
         self.counts = np.zeros((n, 3, 3))  # [env, (all, left, right), (tp, fp, fn)]
         self.history: list[list[np.ndarray]] = [[] for _ in range(n)]
         self.record = cfg.get("record", False)
+        self.action_joints = action_joints(cfg["action_fingers"])
 
     # ---- state access
     def wrist_target(self, t: int) -> np.ndarray:
@@ -141,17 +148,19 @@ class _PianoBatch:
         q = self.datas[i].qpos[self.scene.key_qpos]
         return q, q >= self.act_angle
 
-    def reset(self, idx, rngs) -> np.ndarray:
+    def reset(self, idx, rngs, starts=None) -> np.ndarray:
+        """Reset envs ``idx`` to frame 0, or to ``starts[j]`` (the wrists at that frame's path point)."""
         noise = self.cfg["reset_noise"]
         for j, i in enumerate(idx):
             d = self.datas[i]
-            self.scene.reset_data(d, self.path[0])
+            t0 = 0 if starts is None else int(starts[j])
+            self.scene.reset_data(d, self.path[t0])
             if noise > 0:
                 q = self.scene.finger_nominal + rngs[j].uniform(-noise, noise, N_FINGER_JOINTS)
                 d.qpos[self.scene.finger_qpos] = np.clip(q, self.lo, self.hi)
                 d.ctrl[self.scene.finger_ctrl] = d.qpos[self.scene.finger_qpos]
                 mujoco.mj_forward(self.model, d)
-            self.t[i] = 0
+            self.t[i] = t0
             self.prev_act[i] = False
             self.counts[i] = 0.0
             self.history[i] = []
@@ -186,8 +195,10 @@ class _PianoBatch:
         """
         sc, cfg = self.scene, self.cfg
         rows = np.arange(self.n) if idx is None else np.asarray(idx)
-        a = np.asarray(actions, dtype=float).reshape(self.n, N_FINGER_JOINTS)[rows]
+        a = np.asarray(actions, dtype=float).reshape(self.n, len(self.action_joints))[rows]
         a = np.clip(np.nan_to_num(a), -cfg["action_scale"], cfg["action_scale"])
+        delta = np.zeros((len(rows), N_FINGER_JOINTS))
+        delta[:, self.action_joints] = a
         rewards = np.zeros(len(rows))
         terms = {k: np.zeros(len(rows)) for k in ("key_press", "fingering", "energy")}
         wrong_any = np.zeros(len(rows), dtype=bool)
@@ -195,7 +206,7 @@ class _PianoBatch:
         for j, i in enumerate(rows):
             d, t = self.datas[i], int(self.t[i])
             base = d.qpos[sc.finger_qpos] if cfg["delta_from"] == "qpos" else d.ctrl[sc.finger_ctrl]
-            d.ctrl[sc.finger_ctrl] = np.clip(base + a[j], self.lo, self.hi)
+            d.ctrl[sc.finger_ctrl] = np.clip(base + delta[j], self.lo, self.hi)
             d.ctrl[sc.wrist_ctrl.ravel()] = (self.wrist_target(t) - sc.home[:, :2]).ravel()
             mujoco.mj_step(self.model, d, nstep=self.nsub)
             q, act = self.key_state(i)
@@ -216,7 +227,9 @@ class _PianoBatch:
             if len(assigned):
                 tips = d.site_xpos[sc.tip_sites[assigned]]
                 dist = np.linalg.norm(tips - self.press_points[fk[assigned]], axis=1)
-                r_finger = float(tolerance(dist, 0.0, 0.01, 0.1).mean())
+                r_finger = float(
+                    tolerance(dist, 0.0, cfg["fingering_bounds"], cfg["fingering_margin"]).mean()
+                )
             else:
                 r_finger = 0.0
             power = np.abs(d.actuator_force[sc.finger_ctrl] * d.qvel[sc.finger_dof]).sum()
@@ -305,13 +318,35 @@ _DEFAULTS = dict(
     hand_split_key=LEFT_KEYS,
     reset_noise=0.0,
     wrong_press_termination=False,
+    action_fingers="all",
+    fingering_bounds=0.01,
+    fingering_margin=0.1,
+    stagger_start=False,
 )
+
+
+def action_joints(fingers: str = "all") -> np.ndarray:
+    """Indices into the 30 finger joints that the action drives: ``"all"`` or a comma list of finger
+    names (``"index,middle,ring"``: the three the public code plays with), for both hands, in the
+    30-vector's order. The joints of the other fingers get a zero delta and hold where they are."""
+    names = hands.FINGERS if fingers == "all" else tuple(f.strip() for f in str(fingers).split(","))
+    bad = [f for f in names if f not in hands.FINGERS]
+    if bad or not names:
+        raise UserError(f"action_fingers must be 'all' or a comma list of {hands.FINGERS}, not {fingers!r}")
+    keep = [
+        3 * (5 * h + hands.FINGERS.index(f)) + j
+        for h in range(2)
+        for f in hands.FINGERS
+        if f in names
+        for j in range(3)
+    ]
+    return np.array(keep, dtype=np.int64)
 
 
 def _spaces(cfg: dict, obs_dim: int) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     obs = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), dtype=np.float32)
     s = cfg["action_scale"]
-    act = gym.spaces.Box(-s, s, (N_FINGER_JOINTS,), dtype=np.float32)
+    act = gym.spaces.Box(-s, s, (len(action_joints(cfg["action_fingers"])),), dtype=np.float32)
     return obs, act
 
 
@@ -487,13 +522,18 @@ class PianoVecEnv(VectorEnv):
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
             for i in ids:
                 self._rngs[i] = np.random.default_rng(seeds[i])
-        self._obs[ids] = self._batch.reset(ids, [self._rngs[i] for i in ids])
+        # a full reset with ``stagger_start`` spreads the envs' first episodes over the song (env i starts
+        # at frame i·T/N), so every batch of T steps covers the whole song rather than one window of it
+        starts = None
+        if mask is None and self.cfg["stagger_start"]:
+            starts = [i * self._batch.T // self.num_envs for i in ids]
+        self._obs[ids] = self._batch.reset(ids, [self._rngs[i] for i in ids], starts)
         self._needs_reset[ids] = False
         return self._obs.copy(), {}
 
     def step(self, actions):
         b, n = self._batch, self.num_envs
-        actions = np.asarray(actions, dtype=float).reshape(n, N_FINGER_JOINTS)
+        actions = np.asarray(actions, dtype=float).reshape(n, self.single_action_space.shape[0])
         reward, terminated, truncated = np.zeros(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
         metrics = None
         reset_ids = np.flatnonzero(self._needs_reset)
@@ -605,7 +645,8 @@ class ScriptedPianist:
     def __call__(self, env: PianoEnv) -> np.ndarray:
         q = env.data.qpos[env.scene.finger_qpos]
         s = env.cfg["action_scale"]
-        return np.clip(self.targets(env.data, env.t, env.cfg["wrist_lead"]) - q, -s, s)
+        delta = np.clip(self.targets(env.data, env.t, env.cfg["wrist_lead"]) - q, -s, s)
+        return delta[env._batch.action_joints]
 
 
 # ------------------------------------------------------------------------------------------------ benchmark

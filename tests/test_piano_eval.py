@@ -1,0 +1,54 @@
+"""The evaluation's aggregates (ratios, best-on-every-song, table order) and the raster colours."""
+
+import numpy as np
+import pytest
+
+from dexray.cluster.piano_eval import _best_everywhere, _ratio, _ratio_of_means, table
+from dexray.cluster.piano_plots import COLOURS, raster_image
+
+
+def _m(f1):
+    return {"f1": f1, "precision": 1.0, "recall": f1}
+
+
+PER_SONG = {
+    "twinkle": {"sim": _m(0.7), "pi_sim_open_loop": _m(0.4), "refined": _m(0.6), "handelbot": _m(0.8)},
+    "prelude": {
+        "sim": _m(0.9),
+        "pi_sim_open_loop": _m(0.1),
+        "pi_sim_closed_loop": _m(0.2),
+        "handelbot": _m(0.5),
+    },
+}
+
+
+def test_ratios():
+    assert _ratio(PER_SONG, "handelbot", ["pi_sim_open_loop"]) == pytest.approx((2.0 + 5.0) / 2)
+    # the stricter reading divides by the better sim-only deployment (songs with both rows only)
+    assert _ratio(PER_SONG, "handelbot", ["pi_sim_open_loop", "pi_sim_closed_loop"]) == pytest.approx(2.5)
+    assert _ratio_of_means(PER_SONG, "handelbot", "pi_sim_open_loop") == pytest.approx(0.65 / 0.25)
+    assert _best_everywhere(PER_SONG)  # "sim" is not a rig method and does not count
+    worse = {**PER_SONG, "ode": {"refined": _m(0.7), "handelbot": _m(0.6), "handelbot-p0": _m(0.9)}}
+    assert not _best_everywhere(worse)
+    only_ablation = {"ode": {"handelbot": _m(0.6), "handelbot-p0": _m(0.9)}}
+    assert _best_everywhere(only_ablation)  # ablations are not rivals
+
+
+def test_table_lists_methods_in_the_papers_order():
+    text = table(PER_SONG).splitlines()
+    assert text[0] == "| method | twinkle | prelude | mean F1 |"
+    rows = [line.split("|")[1].strip() for line in text[2:]]
+    assert rows[0] == "π_sim in simulation" and rows[-1].startswith("HandelBot")
+    assert "—" in text[2 + rows.index("refinement only (HandelBot w/o ResRL)")]
+
+
+def test_raster_colours():
+    pressed = np.zeros((3, 88), bool)
+    goal = np.zeros((3, 88), bool)
+    pressed[0, 40] = goal[0, 40] = True  # correct
+    pressed[1, 41] = True  # wrong
+    goal[2, 40] = True  # missed
+    img = raster_image(pressed, goal, np.array([41, 40]))
+    assert img.shape == (2, 3, 3)
+    assert tuple(img[1, 0]) == COLOURS["correct"] and tuple(img[0, 1]) == COLOURS["wrong"]
+    assert tuple(img[1, 2]) == COLOURS["missed"] and tuple(img[0, 0]) == (1.0, 1.0, 1.0)
