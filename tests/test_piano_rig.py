@@ -7,6 +7,7 @@ import pytest
 from dexray.actors.envs.piano import PianoEnv, ScriptedPianist
 from dexray.actors.hardware.piano_controllers import OpenLoop
 from dexray.actors.hardware.piano_physics import TICKS_PER_STEP, PianoGap, PianoRigPhysics, lateral_reach
+from dexray.actors.hardware.piano_plant import PlantConfig
 from dexray.actors.hardware.piano_rig import BudgetExceeded, PianoRig, RigConfig, RigStopped
 from dexray.actors.hardware.piano_safety import FingerKinematics, SafetyConfig, SafetyLayer, interpolate
 from dexray.assets.piano import hands
@@ -149,7 +150,8 @@ def test_silent_keyboard_stops_the_hands_and_the_budget_holds(scripted):
                 self.rig.inject("mute_midi")
             return super().act(view)
 
-    cfg = RigConfig(safety=SafetyConfig(midi_timeout_s=1.0), step_timeout_s=10.0)
+    # real time: in lockstep the 140 steps after the mute can end inside the 1 s timeout on a fast machine
+    cfg = RigConfig(plant=PlantConfig(pace=1.0), safety=SafetyConfig(midi_timeout_s=1.0), step_timeout_s=10.0)
     with PianoRig(PianoGap(), cfg) as rig, pytest.raises(RigStopped, match="no MIDI"):
         rig.run_episode(song, MuteAfter(traj, rig, 20))
     stats = rig.node_stats
