@@ -279,3 +279,49 @@ def allegro_q0(system: CqdcSystem) -> np.ndarray:
     a = m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "cube")]
     q[a : a + 7] = (0.0, 0.0, CUBE_HALF + 0.002, 1.0, 0.0, 0.0, 0.0)
     return q
+
+
+# ---- Allegro reduced model: the palm, the cube and four free fingertip spheres -------------------------
+ALLEGRO_FINGERS = ("index", "middle", "ring", "thumb")
+REDUCED_TIP_KP = 2000.0  # N/m per axis ≈ joint Kp 100 / (0.07 m lever)² / 0.7, a fingertip's stiffness
+
+
+def allegro_reduced_xml(margin: float = 0.02, mu: float = 1.0) -> str:
+    tips = []
+    for f in ALLEGRO_FINGERS:
+        tips.append(f"""
+    <body name="{f}_sphere">
+      <joint name="{f}_x" type="slide" axis="1 0 0"/>
+      <joint name="{f}_y" type="slide" axis="0 1 0"/>
+      <joint name="{f}_z" type="slide" axis="0 0 1"/>
+      <geom name="{f}_tip" type="sphere" size="{ALLEGRO_TIP_R}" mass="0.01" contype="0" conaffinity="0"
+            rgba=".9 .9 .9 1"/>
+    </body>""")
+    pairs = "".join(_pair(f"{f}_tip", "cube", margin, mu) for f in ALLEGRO_FINGERS)
+    pairs += _pair("palm", "cube", margin, mu)
+    px, py, pz = ALLEGRO_PALM
+    return f"""
+<mujoco model="ctr_allegro_reduced">
+  <compiler angle="radian"/>
+  <option gravity="0 0 -10" timestep="0.002"/>
+  <worldbody>
+    <geom name="palm" type="box" pos="0 0 {-pz}" size="{px} {py} {pz}" contype="0" conaffinity="0"/>
+    {"".join(tips)}
+    <body name="cube" pos="0 0 {CUBE_HALF}">
+      <freejoint name="cube"/>
+      <geom name="cube" type="box" size="{CUBE_HALF} {CUBE_HALF} {CUBE_HALF}" mass="0.5" contype="0"
+            conaffinity="0" rgba=".8 .2 .2 1"/>
+    </body>
+  </worldbody>
+  <contact>{pairs}</contact>
+</mujoco>"""
+
+
+def allegro_reduced(params: CqdcParams | None = None, margin: float = 0.02, mu: float = 1.0) -> CqdcSystem:
+    """The 4-sphere reduced model of the Allegro hand (Section 7): q = (12 fingertip world coordinates,
+    cube pos (3), quat (4)); u = the fingertip position commands (12), Cartesian stiffness per axis."""
+    model = mujoco.MjModel.from_xml_string(allegro_reduced_xml(margin, mu))
+    joints = [f"{f}_{a}" for f in ALLEGRO_FINGERS for a in "xyz"]
+    return CqdcSystem(
+        model, joints, kp=REDUCED_TIP_KP, params=params or CqdcParams(h=0.1), name="allegro_reduced"
+    )

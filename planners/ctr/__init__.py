@@ -30,15 +30,28 @@ C_κ,i, D_κ,i = ∂λ_κ,i/∂(q, u)           ``Sensitivities.C`` (nc,3,nv), `
 ETR  δzᵀΣδz ≤ 1 (Σ = diag(s)²/r²)       ``TrustRegionSocp(kind="etr")``: ‖diag(s_q,s_u)[δq;δu]‖ ≤ r
 CTR  = ETR ∩ primal ∩ dual              ``kind="ctr"``
 R-CTR = ETR ∩ dual                      ``kind="rctr"`` (the Brief Review's definition)
+R-CTR with slack s_i ≥ 0 (Ring Review)  ``kind="rctr_slack"``: the always-feasible fallback
 A-CTR / RA-CTR (action-only)            ``action_only=True`` (ellipsoid on δu); T = 1 is the
                                         one-step set with δq = 0
 Algorithm 1 (CtrTrajOpt)                ``CtrTrajOpt.solve`` (affine model f_κ + Aδq + Bδu)
 Algorithm 2 (CTR-MPC)                   ``CtrMpc.run`` (first input applied, then replan)
+Algorithm 3 (MPCProj, second order)     ``stabilise.execute`` on ``plant.MujocoPlant``: modes
+                                        "open", "closed", "closed_no_heuristic"
+Section 5 ablation, Figure 10 sweep     ``ablation.ablation``, ``ablation.sweep`` (goals from
+                                        ``setups.sample_goals``: reachable by construction)
+C = V − α r², r: RA-CTR wrench set's    ``synthesis.ContactSynthesizer`` (4-sphere reduced model
+inscribed ball (Section 7)              ``assets.ctr_systems.allegro_reduced`` + IK)
+Algorithm 4 roadmap (Section 8)         ``roadmap.Roadmap`` / ``EdgeWorker``; ``actor.PlannerActor``
+                                        serves ``compute_edge(u, v)``; ``execution`` runs edges on
+                                        the plant; CLI ``cluster/ctr_cli.py``, bench
+                                        ``cluster/ctr_bench.py``
 =====================================  ===========================================================
 
 Where the review contradicts itself (digest §9), the code takes: κ multiplies the cost (row 6); ETR
 on δz = (δq, δu) with ‖diag(s)δz‖ ≤ r (row 1); full CTR = ETR ∩ primal ∩ dual and R-CTR = without
-the primal (rows 2–3); the affine linearisation (row 8); apply the first input, then replan (row 9).
+the primal (rows 2–3), and the slack form as the failure fallback; the affine linearisation
+(row 8); apply the first input, then replan (row 9); the contact cost V − α r² with the wrench
+set's inscribed ball (row 11).
 The complementarity sign question (row 7) is settled by the velocity form: c_i = φ_i/(μh)·e₁ ≥ 0 at
 a gap, so J_i v + e_i ∈ 𝒬³ is Anitescu's φ + h n̂ᵀJc v ≥ μ‖h T̂ᵀJc v‖.
 """

@@ -165,11 +165,20 @@ def _full_mass_matrix(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:
     return M
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b for (n, 3) arrays (np.cross's generality costs ~10× on these tiny arrays)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def _smooth_tangents(n: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """t̂₁ = ref×n̂/‖·‖, t̂₂ = n̂×t̂₁ (smooth in n̂ while ref is held fixed)."""
-    t1 = np.cross(ref, n)
+    t1 = _cross(ref, n)
     t1 /= np.linalg.norm(t1, axis=-1, keepdims=True)
-    t2 = np.cross(n, t1)
+    t2 = _cross(n, t1)
     return np.stack([t1, t2], axis=1)
 
 
@@ -548,42 +557,27 @@ def _newton_system(Q, tau, J, kappa, v, w):
     return g, (R, False), psi, Dw
 
 
-def solve_barrier_newton(Q, tau, J, e, kappa, v0=None, tol=1e-11, max_iter=100):
-    """Damped Newton on κ(½vᵀQv − τᵀv) − Σ log d_i. Returns (v, iterations, cho(H), D_w, ψ)."""
-    nv, nc = Q.shape[0], J.shape[0]
-    if nc == 0:
-        v = np.linalg.solve(Q, tau)
-        return v, 0, sla.cho_factor(kappa * Q), np.zeros((0, 3, 3)), np.zeros((0, 3))
-    starts = [np.zeros(nv)] if v0 is None else [np.asarray(v0, float), np.zeros(nv)]
-    v = None
-    scale = max(1.0, float(np.abs(e[:, 0]).max()))
-    for s in starts:
-        w, d = _barrier_eval(J, e, s)
-        # strictly inside, and not within roundoff of the boundary (a start on a touching contact
-        # would make the barrier's curvature ~1/slack² and Newton's first steps meaningless)
-        if _feasible(w, d) and np.min(w[:, 0] - np.hypot(w[:, 1], w[:, 2])) > 1e-8 * scale:
-            v = s.copy()
-            break
-    if v is None:  # phase 1: the exact step with the cones shrunk by a margin is strictly feasible
-        for margin in (1e-2 * scale, 1e-4 * scale, 1e-7 * scale):
-            try:
-                v, _ = solve_socp_clarabel(Q, tau, J, e, margin=margin)
-            except RuntimeError:
-                v = None
-                continue
-            if _feasible(*_barrier_eval(J, e, v)):
-                break
-            v = None
-        if v is None:
-            raise RuntimeError("smoothed CQDC step: no strictly feasible point (unresolvable penetration)")
+def _phase1_start(Q, tau, J, e, scale):
+    """A strictly feasible point well inside the cones: the exact step with the cones shrunk by a margin."""
+    for margin in (1e-2 * scale, 1e-4 * scale, 1e-7 * scale):
+        try:
+            v, _ = solve_socp_clarabel(Q, tau, J, e, margin=margin)
+        except RuntimeError:
+            continue
+        if _feasible(*_barrier_eval(J, e, v)):
+            return v
+    return None
+
+
+def _damped_newton(Q, tau, J, e, kappa, v, tol, max_iter):
+    """Damped Newton from the strictly feasible v; (v, iterations, w) or None if it does not converge."""
 
     def objective(vv, d):
         return kappa * (0.5 * vv @ Q @ vv - tau @ vv) - np.sum(np.log(d))
 
     w, d = _barrier_eval(J, e, v)
     f = objective(v, d)
-    it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007
+    for it in range(1, max_iter + 1):
         g, chol, _, _ = _newton_system(Q, tau, J, kappa, v, w)
         dv = -sla.cho_solve(chol, g)
         dec2 = -g @ dv
@@ -597,12 +591,48 @@ def solve_barrier_newton(Q, tau, J, e, kappa, v0=None, tol=1e-11, max_iter=100):
                     break
             t *= 0.5
         else:
-            raise RuntimeError("smoothed CQDC step: line search failed")
+            return None
         v, w, d, f = vn, wn, dn, fn
         if dec2 / 2 < tol:
+            return v, it, w
+    return None
+
+
+def solve_barrier_newton(Q, tau, J, e, kappa, v0=None, tol=1e-11, max_iter=100):
+    """Damped Newton on κ(½vᵀQv − τᵀv) − Σ log d_i. Returns (v, iterations, cho(H), D_w, ψ).
+
+    Starts, in order: the warm start v0, zero, and the phase-1 point. A start strictly inside but
+    close to a cone's boundary (a contact the plant left barely separated) is valid yet makes the
+    damped phase crawl (measured: 100+ iterations from zero vs 10 from the phase-1 point), so a start
+    that does not converge within max_iter hands over to the next one rather than failing the step."""
+    nv, nc = Q.shape[0], J.shape[0]
+    if nc == 0:
+        v = np.linalg.solve(Q, tau)
+        return v, 0, sla.cho_factor(kappa * Q), np.zeros((0, 3, 3)), np.zeros((0, 3))
+    starts = [np.zeros(nv)] if v0 is None else [np.asarray(v0, float), np.zeros(nv)]
+    scale = max(1.0, float(np.abs(e[:, 0]).max()))
+    out, tried_phase1, iters = None, False, 0
+    for s in starts + [None]:
+        if s is None:
+            tried_phase1 = True
+            s = _phase1_start(Q, tau, J, e, scale)
+            if s is None:
+                break
+        else:
+            w, d = _barrier_eval(J, e, s)
+            # strictly inside, and not within roundoff of the boundary (a start on a touching contact
+            # would make the barrier's curvature ~1/slack² and Newton's first steps meaningless)
+            if not (_feasible(w, d) and np.min(w[:, 0] - np.hypot(w[:, 1], w[:, 2])) > 1e-8 * scale):
+                continue
+        out = _damped_newton(Q, tau, J, e, kappa, np.array(s, float), tol, max_iter)
+        if out is not None:
             break
-    else:
+        iters += max_iter
+    if out is None:
+        if tried_phase1 and iters == 0:
+            raise RuntimeError("smoothed CQDC step: no strictly feasible point (unresolvable penetration)")
         raise RuntimeError(f"smoothed CQDC step: Newton did not converge in {max_iter} iterations")
+    v, it, w = out
     # Hessian, ψ and D_w at the returned point (for the IFT)
     _, chol, psi, Dw = _newton_system(Q, tau, J, kappa, v, w)
-    return v, it, chol, Dw, psi
+    return v, iters + it, chol, Dw, psi

@@ -11,6 +11,10 @@ and the trust region S_t, one of
     ETR     ‖diag(s_q, s_u)[δq_t; δu_t]‖ ≤ r                      (the ellipsoid, Σ^{-1/2} = diag(s)/r)
     R-CTR   ETR ∩ {λ̂_t,i ∈ 𝒬³ ∀i}                               (dual: the linearised force stays in
                                                                   the friction cone, ‖f̂_t‖ ≤ μ f̂_n)
+    R-CTR+s ETR ∩ {‖λ̂_t,i,1:2‖ ≤ λ̂_t,i,0 + s_t,i, s ≥ 0}         (the Ring Review's slack form: the
+                                                                  cone widened by a slack penalised
+                                                                  by w_s·Σs; always feasible, the
+                                                                  failure fallback)
     CTR     R-CTR ∩ {φ_t,i + n̂ᵀJc Δ̂_t ≥ μ‖T̂ᵀJc (Δ̂_t − δq_t)‖ ∀i} (primal: the linearised next state
                                                                   satisfies the unrelaxed cone
                                                                   J_i q̂₊ + c_i ∈ K_i, with
@@ -42,7 +46,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-KINDS = ("etr", "ctr", "rctr")
+KINDS = ("etr", "ctr", "rctr", "rctr_slack")
 
 
 @dataclass
@@ -103,6 +107,7 @@ class TrustRegionSocp:
         radius: float = 0.05,
         u_bounds: bool = False,
         max_command: float | None = None,
+        slack_weight: float = 1e3,
     ):
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}")
@@ -112,6 +117,7 @@ class TrustRegionSocp:
         nc = n_contacts
         self.dq = cp.Variable((T + 1, nv), name="dq")
         self.du = cp.Variable((T, nu), name="du")
+        self.slack = cp.Variable((T, nc), nonneg=True, name="slack") if kind == "rctr_slack" and nc else None
         self.radius = cp.Parameter(nonneg=True, value=radius, name="radius")
         self.max_command = cp.Parameter(nonneg=True, value=max_command or 0.0, name="max_command")
         P = self.params = {}
@@ -151,12 +157,15 @@ class TrustRegionSocp:
                 cons.append(cp.norm(cp.hstack([cp.multiply(sq, dq_t), cp.multiply(su, du_t)])) <= self.radius)
             if u_bounds:
                 cons += [du_t >= par(f"ulo{t}", (nu,), -1e3), du_t <= par(f"uhi{t}", (nu,), 1e3)]
-            if kind in ("ctr", "rctr") and nc:
+            if kind in ("ctr", "rctr", "rctr_slack") and nc:
                 C, D = par(f"C{t}", (3 * nc, nv)), par(f"D{t}", (3 * nc, nu))
                 lam0 = par(f"l{t}", (3 * nc,))
                 lam0.value[:nc] = 1.0
                 lam = C @ dq_t + D @ du_t + lam0
-                cons.append(cp.SOC(lam[:nc], cp.vstack([lam[nc : 2 * nc], lam[2 * nc :]]), axis=0))
+                normal = lam[:nc] if self.slack is None else lam[:nc] + self.slack[t]
+                cons.append(cp.SOC(normal, cp.vstack([lam[nc : 2 * nc], lam[2 * nc :]]), axis=0))
+                if self.slack is not None:
+                    cost += slack_weight * cp.sum(self.slack[t])
             if kind == "ctr" and nc:
                 g, Jn = par(f"g{t}", (nc,), 1.0), par(f"Jn{t}", (nc, nv))
                 Jt, s = par(f"Jt{t}", (2 * nc, nv)), par(f"s{t}", (2 * nc,))

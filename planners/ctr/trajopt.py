@@ -6,7 +6,9 @@ inputs ū, linearises every step (A, B from the primal and C, D from the dual se
 one trust-region SOCP for (δq, δu), and sets ū ← ū + δu. Because the nominal is always a rollout
 of f_κ, δ = 0 is feasible for every kind of trust region. A step that does not lower the true
 (rolled-out) cost is rejected and the radius halved; an infeasible or failed SOCP falls back to the
-next smaller radius, and after that to R-CTR, then ETR (logged in ``TrajOptResult.fallbacks``).
+looser trust regions at the same radius (CTR → R-CTR → R-CTR with slack, which is always
+feasible; ETR only after a numerical failure of that), then to a halved radius (logged in
+``TrajOptResult.fallbacks``).
 
 ``CtrMpc`` is Algorithm 2 with "apply the first input, then replan" (digest §9 row 9, the Brief
 reading): at every control step it warm-starts CtrTrajOpt with the previous plan shifted by one,
@@ -28,7 +30,8 @@ from dexray.planners.ctr.socp import LinearisedStep, SocpWeights, TrustRegionSoc
 
 log = logging.getLogger(__name__)
 
-_FALLBACK = {"ctr": ("rctr", "etr"), "rctr": ("etr",), "etr": ()}
+# an infeasible or failed SOCP tries these, in order, at the same radius (then the radius is halved)
+_FALLBACK = {"ctr": ("rctr", "rctr_slack"), "rctr": ("rctr_slack",), "rctr_slack": ("etr",), "etr": ()}
 
 
 @dataclass
@@ -212,7 +215,7 @@ class CtrTrajOpt:
             res.record(sol)
             if not np.isfinite(sol.value):
                 # an infeasible or failed solve: log it, try the looser trust regions at this
-                # radius (CTR → R-CTR → ETR), and failing those halve the radius
+                # radius (CTR → R-CTR → R-CTR+slack), and failing those halve the radius
                 res.fallbacks.append(f"{kind} r={radius:.4g}: {sol.status}")
                 log.info("CTR SOCP %s at r=%.4g: %s; falling back", kind, radius, sol.status)
                 for fb in _FALLBACK[kind]:
