@@ -1,8 +1,9 @@
-"""`dexray quickstart` (what `make demo` runs): the pendubot pipeline end to end in a few minutes.
+"""`dexray quickstart` (what `make demo` runs): the pipelines end to end in a few minutes.
 
 1. starts (or joins) a Ray cluster, 2. trains TQC briefly with rollout workers and a progress bar,
 3. runs the shipped policy through the rig scenario on the Zenoh bus, recording every channel to
-MCAP, 4. writes plots and a report, and prints where everything is.
+MCAP, 4. writes plots and a report, 5. plays the shipped piano trajectory on the piano rig and refines
+it (about a minute; ``piano=False`` skips it), and prints where everything is.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ from dexray.cluster.errors import UserError
 SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "pendubot_tqc.npz"
 
 
-def quickstart(run_root: str = "runs", train_steps: int = 30_000, address: str | None = None) -> Path:
+def quickstart(
+    run_root: str = "runs", train_steps: int = 30_000, address: str | None = None, piano: bool = True
+) -> Path:
     import ray
 
     from dexray.actors.hardware.pendubot_metrics import metrics_json
@@ -33,18 +36,18 @@ def quickstart(run_root: str = "runs", train_steps: int = 30_000, address: str |
     conn = connect(address)
     resources = ray.cluster_resources()
     print(
-        f"[1/4] Ray cluster at {conn.address} ({'embedded' if conn.embedded else 'existing'}): "
+        f"[1/5] Ray cluster at {conn.address} ({'embedded' if conn.embedded else 'existing'}): "
         f"{resources.get('CPU', 0):g} CPUs"
     )
 
-    print(f"[2/4] a short TQC training ({train_steps} env steps; the shipped policy took far more)")
+    print(f"[2/5] a short TQC training ({train_steps} env steps; the shipped policy took far more)")
     cfg = PendubotTrainConfig(name="quickstart")
     cfg.train.total_env_steps = train_steps
     cfg.train.warmup_env_steps = min(cfg.train.warmup_env_steps, train_steps // 3)
     cfg.train.eval_every_steps = max(train_steps // 3, 1)
     run, short_policy = train(cfg, run_root=run_root, command="dexray quickstart")
 
-    print(f"[3/4] the shipped policy on the simulated rig over Zenoh ({SHIPPED.name}, 23 s of rig time)")
+    print(f"[3/5] the shipped policy on the simulated rig over Zenoh ({SHIPPED.name}, 23 s of rig time)")
     shipped = PolicyBundle.load(SHIPPED)
     record = run.recordings_dir / "hil.mcap"
     metrics = run_hil_scenario(str(SHIPPED), record=record)
@@ -61,7 +64,7 @@ def quickstart(run_root: str = "runs", train_steps: int = 30_000, address: str |
     }
     atomic_write_text(run.path / "hil.json", metrics_json(metrics) + "\n")
 
-    print("[4/4] plots and report")
+    print("[4/5] plots and report")
     plot_hil_recording(record, run.plots_dir / "hil_traces.png")
     plot_evaluation_traces(shipped.controller(), run.plots_dir / "shipped_eval_traces.png")
     sim = evaluate_accel(shipped.controller())
@@ -79,6 +82,12 @@ def quickstart(run_root: str = "runs", train_steps: int = 30_000, address: str |
     )
     atomic_write_text(run.report_path, report)
     print(json.dumps(summary, indent=2, default=float))
+    piano_run = None
+    if piano:
+        from dexray.cluster.piano_quickstart import piano_segment
+
+        print("[5/5] piano: the shipped Twinkle trajectory on the simulated piano rig, then refinement")
+        piano_run = piano_segment(run_root)
     print(f"\ndone in {time.monotonic() - start:.0f} s. Everything is in {run.path}:")
     for path in (
         run.report_path,
@@ -88,4 +97,6 @@ def quickstart(run_root: str = "runs", train_steps: int = 30_000, address: str |
         *sorted(run.plots_dir.glob("*.png")),
     ):
         print(f"  {path}")
+    if piano_run is not None:
+        print(f"  {piano_run} (piano: report.md, plots/raster_twinkle.png, recordings/stage1.mcap)")
     return run.path

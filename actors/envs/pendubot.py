@@ -38,6 +38,7 @@ from dexray.actors.envs.pendubot_dynamics import (
     torque_rk4,
     wrap_angle,
 )
+from dexray.actors.envs.vector import episode_info, scatter
 from dexray.assets.pendubot import PendubotBody, build_model
 from dexray.cluster.errors import UserError
 
@@ -456,13 +457,6 @@ class _Batch:
         return {"mask": done, **m}
 
 
-def _scatter(v: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
-    """Place per-row values of a subset into a full-size array (zeros / False elsewhere)."""
-    out = np.zeros((n, *v.shape[1:]), dtype=v.dtype)
-    out[rows] = v
-    return out
-
-
 def _option(value, j: int, count: int, vector: bool = False):
     """Per-env entry of a reset option given as a scalar (or one state) for all, or one per env."""
     if value is None:
@@ -666,28 +660,16 @@ class PendubotVecEnv(VectorEnv):
                 )
                 self._obs[live] = obs
                 if sub is not None:
-                    metrics = {k: _scatter(v, live, n) for k, v in sub.items()}
+                    metrics = {k: scatter(v, live, n) for k, v in sub.items()}
         else:
             self._obs[:], reward, terminated, truncated, metrics = b.step(actions, self._rngs)
-        info: dict[str, Any] = {}
         done = terminated | truncated
-        if metrics is not None:
-            mask = metrics.pop("mask")
-            block = {**metrics, **{f"_{k}": mask.copy() for k in metrics}}
-            if self.autoreset_mode == AutoresetMode.SAME_STEP:
-                ids = np.flatnonzero(mask)
-                final_obs = np.full(n, None, dtype=object)
-                for i in ids:
-                    final_obs[i] = self._obs[i].copy()
-                self._obs[ids] = b.reset(ids, [self._rngs[i] for i in ids], None)
-                info = {
-                    "final_obs": final_obs,
-                    "_final_obs": mask.copy(),
-                    "final_info": {"metrics": block, "_metrics": mask.copy()},
-                    "_final_info": mask.copy(),
-                }
-            else:
-                info = {"metrics": block, "_metrics": mask}
+        info = episode_info(
+            metrics,
+            self._obs,
+            self.autoreset_mode,
+            lambda ids: b.reset(ids, [self._rngs[i] for i in ids], None),
+        )
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._needs_reset = done.copy()
         return self._obs.copy(), reward, terminated, truncated, info

@@ -62,6 +62,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from dexray.actors.envs.vector import episode_info, scatter
 from dexray.assets.piano import hands
 from dexray.assets.piano.keyboard import NUM_KEYS, KeyParams, note_events
 from dexray.assets.piano.scene import Scene, SceneParams, build_scene
@@ -472,12 +473,6 @@ class PianoEnv(gym.Env):
             self._renderer = None
 
 
-def _scatter(v: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
-    out = np.zeros((n, *np.shape(v)[1:]), dtype=np.asarray(v).dtype)
-    out[rows] = v
-    return out
-
-
 class PianoVecEnv(VectorEnv):
     """N Piano-v0 envs on one compiled model, stepped in a loop; next-step or same-step autoreset.
 
@@ -544,26 +539,11 @@ class PianoVecEnv(VectorEnv):
             obs, reward[live], terminated[live], truncated[live], sub, _ = b.step(actions, live)
             self._obs[live] = obs
             if sub is not None:
-                metrics = {k: _scatter(v, live, n) for k, v in sub.items()}
-        info: dict[str, Any] = {}
+                metrics = {k: scatter(v, live, n) for k, v in sub.items()}
         done = terminated | truncated
-        if metrics is not None:
-            mask = metrics.pop("mask")
-            block = {**metrics, **{f"_{k}": mask.copy() for k in metrics}}
-            if self.autoreset_mode == AutoresetMode.SAME_STEP:
-                ids = np.flatnonzero(mask)
-                final_obs = np.full(n, None, dtype=object)
-                for i in ids:
-                    final_obs[i] = self._obs[i].copy()
-                self._obs[ids] = b.reset(ids, [self._rngs[i] for i in ids])
-                info = {
-                    "final_obs": final_obs,
-                    "_final_obs": mask.copy(),
-                    "final_info": {"metrics": block, "_metrics": mask.copy()},
-                    "_final_info": mask.copy(),
-                }
-            else:
-                info = {"metrics": block, "_metrics": mask}
+        info = episode_info(
+            metrics, self._obs, self.autoreset_mode, lambda ids: b.reset(ids, [self._rngs[i] for i in ids])
+        )
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._needs_reset = done.copy()
         return self._obs.copy(), reward, terminated, truncated, info
