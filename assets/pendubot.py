@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from dexray.assets.style import add_sky
+
 
 @dataclass(frozen=True)
 class PendubotBody:
@@ -42,15 +44,7 @@ def build_spec(b: PendubotBody, timestep: float = 1e-3, integrator: str = "RK4")
     spec.visual.quality.offsamples = 0
     spec.visual.headlight.ambient = [0.4, 0.4, 0.4]
     spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
-    spec.add_texture(
-        name="sky",
-        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-        rgb1=[0.85, 0.88, 0.92],
-        rgb2=[0.55, 0.6, 0.68],
-        width=64,
-        height=64,
-    )
+    add_sky(spec)
     reach = b.L1 + b.length2
     spec.stat.center = [0.0, 0.0, 0.0]
     spec.stat.extent = reach

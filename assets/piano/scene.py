@@ -24,6 +24,7 @@ from dexray.assets.piano.hands import (
     wrist_height,
 )
 from dexray.assets.piano.keyboard import NUM_KEYS, KeyboardLayout, KeyParams, add_piano
+from dexray.assets.style import add_sky
 
 PHYSICS_DT = 0.005
 HOME_Y = {"right": -0.2, "left": 0.2}  # where the wrist slides are zero (the hands' home positions)
@@ -102,15 +103,7 @@ def build_spec(params: SceneParams = SceneParams()) -> tuple[mujoco.MjSpec, Keyb
     spec.visual.global_.offheight = 720
     spec.stat.center = [0.1, 0.0, 0.05]
     spec.stat.extent = 0.8
-    spec.add_texture(
-        name="sky",
-        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-        rgb1=[0.85, 0.88, 0.92],
-        rgb2=[0.55, 0.6, 0.68],
-        width=64,
-        height=64,
-    )
+    add_sky(spec)
     spec.add_material(name="floor", rgba=[0.42, 0.36, 0.3, 1])
     layout = KeyboardLayout(front_x=0.0, base_z=0.0)
     world = spec.worldbody
