@@ -214,7 +214,10 @@ class GraspBenchWorker(GraspWorker):
         from dexray.planners.grasp.baseline import BaselineParams, baseline_valid_per_s
 
         synth, obj = self._synthesizer(hand, object_id)
-        return baseline_valid_per_s(synth.hand, obj.surface, obj.parts, BaselineParams(), seconds, seed)
+        p = synth.params  # the same problem as the pipeline's: its contact count and stability check
+        params = BaselineParams(n_contact=p.search.n_contact)
+        return baseline_valid_per_s(synth.hand, obj, params, seconds, seed, p.stability_mu,
+                                    p.stability_threshold)  # fmt: skip
 
 
 def remote_bench_worker(num_cpus: float = 1.0):

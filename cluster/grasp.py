@@ -93,6 +93,7 @@ def generate(hands: list[str], objects: list[str], cfg: GraspRunConfig, out: str
     from dexray.cluster.progress import progress
     from dexray.cluster.runtime import Demand, check_fits, connect
     from dexray.planners.grasp.registry import grasp_object
+    from dexray.planners.grasp.validate import PROTOCOL
 
     objs = {o: grasp_object(o) for o in objects}  # validates every object before anything is written
     setups = hand_setups(hands, cfg)
@@ -100,6 +101,7 @@ def generate(hands: list[str], objects: list[str], cfg: GraspRunConfig, out: str
         "hands": {h: setups[h][1] for h in hands},
         "objects": {o: objs[o].content_hash for o in objects},
         "config": asdict(cfg) | {"num_workers": None, "worker_cpus": None},  # scheduling is not identity
+        "validation": PROTOCOL if cfg.validate else None,  # rows validated otherwise must not be mixed in
     }
     ds = ShardedDataset(out, "grasps", identity, info={"code_version": _version()})
     units = [u for u in work_units(hands, objects, cfg) if not ds.done(u.id)]

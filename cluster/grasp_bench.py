@@ -22,6 +22,7 @@ def bench_grasp(pairs=PAIRS, seconds: float = 30.0, workers: int = 2, validate_n
     from dexray.cluster.bench import machine_info
     from dexray.cluster.grasp import GraspRunConfig, hand_setups, pc1_ratio
     from dexray.cluster.runtime import Demand, check_fits
+    from dexray.planners.grasp.validate import PROTOCOL
 
     check_fits([Demand("grasp worker", {"CPU": 1.0}, workers)])
     cfg = GraspRunConfig()
@@ -75,6 +76,9 @@ def bench_grasp(pairs=PAIRS, seconds: float = 30.0, workers: int = 2, validate_n
         "baseline_valid_grasps_per_s": base_rate,
         "baseline_valid_grasps": int(base_valid),
         "baseline_candidates": int(sum(b["candidates"] for b in base)),
+        "baseline_seconds": base_wall,  # a started batch finishes, so this may exceed the budget
+        "baseline_passed": {k: sum(b["passed"][k] for b in base) for k in base[0]["passed"]},
+        "validation_protocol": PROTOCOL,
         # with no valid baseline grasp in the window, one grasp in it bounds the ratio from below
         "ratio_over_baseline": ours / base_rate if base_valid else None,
         "ratio_over_baseline_lower_bound": ours / (max(base_valid, 1) / base_wall),

@@ -13,6 +13,7 @@ import ray
 
 from dexray.cluster.errors import UserError
 from dexray.cluster.grasp import GraspRunConfig, generate, resolve
+from dexray.planners.grasp.validate import PROTOCOL
 
 DEXRAY = str(Path(sys.executable).parent / "dexray")
 CFG = GraspRunConfig(grasps_per_object=12, shard_size=4, num_workers=2, field={"n_configs": 1024})
@@ -42,6 +43,7 @@ def test_generate_resume_and_killed_worker(local_ray, tmp_path):
     assert table.num_rows == 4 and len(table.column("q")[0].as_py()) == 16
     manifest = json.loads((out / "manifest.json").read_text())
     assert set(manifest["identity"]["objects"]) == {"sphere", "can"} and len(manifest["shards"]) == 6
+    assert manifest["identity"]["validation"] == PROTOCOL  # a protocol change is another run
     assert all(s["valid"] == 4 and s["synthesis_s"] > 0 for s in manifest["shards"].values())
 
     # the same command again writes nothing; with a shard lost, it rewrites only that one

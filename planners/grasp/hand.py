@@ -40,7 +40,7 @@ class GraspHand:
     canonical_box: np.ndarray  # [2, 3] lower/upper corner of the canonical object space, hand frame
     model_hash: str
     approach: np.ndarray = None  # unit vector, hand frame: the palm's normal, towards grasped objects
-    squeeze: float = 0.004  # m: how far the validation pushes each fingertip target into the object
+    squeeze: float = 0.004  # m: how far validation v1 (squeeze_force=0) pushes each contact target in
     surface_bodies: np.ndarray = None  # [m] kinematics body index of each finger-surface sample ...
     surface_points: np.ndarray = None  # [m, 3] ... in its body frame (the IK's repulsion term)
 

@@ -1,16 +1,26 @@
 """Simulation validation of synthesised grasps in MuJoCo: dexray's own protocol, modelled on BODex.
 
-Protocol ``dexray-squeeze-6dir-v1`` (declared, not the paper's, which publishes none):
+Protocol ``dexray-squeeze-6dir-v2`` (declared, not the paper's, which publishes none):
 - the hand is fixed at the origin of its frame, gravity is off, the object is a free body of 0.1 kg with
   its convex parts as collision geoms; friction 0.6 (elliptic cones, impratio 10), timestep 4 ms,
   implicitfast, finger servos kp = 5 N·m/rad — BODex's evaluation settings;
 - the fingers start on a pre-grasp (each contact pulled back 1 cm along the object normal, solved by
-  DLS), are driven by their position actuators to the grasp, then to a squeeze that aims every contact
-  ``squeeze`` m into the object, ``stage_steps`` steps per stage;
+  DLS), are driven by their position actuators to the grasp, then to a squeeze, ``stage_steps`` steps
+  per stage. The squeeze closes any gap to the contact points (DLS) and then offsets the servo targets
+  by Jᵀf/kp, so that fingers blocked by the object press each contact with ``squeeze_force`` N along
+  its inward normal (dexray's choice; the anchors do not say how BODex derives its squeeze pose);
 - an external force of 10·m N is then applied at the object's centre of mass for ``force_s`` seconds,
   once for each of ±x, ±y, ±z (six runs from the same squeezed state);
 - a run fails when the object moves more than 5 cm or turns more than 15° (checked every 25 steps, with
   early exit); a grasp succeeds when all six runs pass.
+
+v1 squeezed kinematically, aiming every contact ``hand.squeeze`` (4 mm) into the object by one DLS step
+(``squeeze_force=0`` still runs it). The grip that gives depends on the hand, not on the grasp: joint
+servos of one gain make a fingertip stiffness ∝ kp/L², and the minimum-norm step spreads the motion over
+joints that do not press. The D'Claw's long fingers got 0.4–0.8 N per contact, marginal against the 1 N
+load with μ = 0.6, and 0.10 of its 240 dataset grasps passed; the same grasps pass 0.56 under v2
+(Allegro 0.49 → 0.73, LEAP 0.70 → 0.75; Shadow 0.68 → 0.63, whose short fingers v1 pressed with 4–7 N;
+at 5 N: D'Claw 0.53, Allegro 0.79, LEAP 0.81, Shadow 0.74).
 """
 
 from __future__ import annotations
@@ -23,7 +33,7 @@ import trimesh
 
 from dexray.planners.grasp.hand import GraspHand
 
-PROTOCOL = "dexray-squeeze-6dir-v1"
+PROTOCOL = "dexray-squeeze-6dir-v2"
 DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
 
 
@@ -39,6 +49,7 @@ class ValidationParams:
     max_rotation_deg: float = 15.0
     pregrasp_offset: float = 0.01
     kp: float = 5.0  # N·m/rad of every finger's position servo (BODex's main branch uses 5)
+    squeeze_force: float = 3.0  # N per contact pressed by the squeeze; 0: v1's 4 mm kinematic squeeze
 
 
 def build_scene(hand_xml: str, parts: list[trimesh.Trimesh], params: ValidationParams) -> mujoco.MjModel:
@@ -106,11 +117,25 @@ class GraspValidator:
         dq = J.T @ np.linalg.solve(J @ J.T + 1e-5 * np.eye(len(e)), e)
         return kin.clamp(q + dq)
 
+    def _force_q(self, q, body, local_p, normals, force):
+        """Servo targets that, with the fingers blocked at q, press each contact with ``force`` N along
+        its inward normal: the joint torques are Jᵀf, and a servo of gain kp makes τ = kp·(target − q)."""
+        kin = self.hand.kin
+        fk = kin.forward(q[None])
+        p = kin.points(fk, body[None], local_p[None])[0]
+        J = kin.point_jacobian(fk, body[None], p[None])[0]  # [k, 3, nq]
+        tau = np.einsum("kin,ki->n", J, -force * normals)
+        return kin.clamp(q + tau / self.params.kp)
+
     def validate(self, q, object_pos, object_quat, body, local_p, contact_points, contact_normals) -> dict:
         """One grasp: returns success, the per-direction results and the worst displacement/rotation."""
         p = self.params
         pre = self._offset_q(q, body, local_p, contact_points, contact_normals, p.pregrasp_offset)
-        squeeze = self._offset_q(q, body, local_p, contact_points, contact_normals, -self.hand.squeeze)
+        if p.squeeze_force > 0:
+            touch = self._offset_q(q, body, local_p, contact_points, contact_normals, 0.0)  # close any gap
+            squeeze = self._force_q(touch, body, local_p, contact_normals, p.squeeze_force)
+        else:
+            squeeze = self._offset_q(q, body, local_p, contact_points, contact_normals, -self.hand.squeeze)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[self.obj_qadr : self.obj_qadr + 3] = self.base_pos + self.base_rot @ object_pos
