@@ -77,13 +77,15 @@ def train_offpolicy(
     max_seconds: float | None = None,
     on_iteration: Callable[[TrainState, list], None] | None = None,
     teacher=None,
+    bc_teacher=None,
 ) -> tuple[TrainState, dict]:
     """Train until ``total_env_steps`` (or ``max_seconds``); returns the driver state and final weights.
 
     ``evaluate(weights) -> metrics`` runs every ``eval_every_steps`` (it may set ``solved``);
     ``on_checkpoint(env_steps, state)`` receives a full, resumable state dict;
     ``on_iteration(state, workers)`` sees the worker handles (tests use it to kill one);
-    ``teacher(obs) -> env actions`` acts in ``teacher_fraction`` of the batches after warm-up.
+    ``teacher(obs) -> env actions`` acts in ``teacher_fraction`` of the batches after warm-up;
+    ``bc_teacher`` is the learner's actor-regulariser teacher, needed when ``tqc.bc_weight > 0``.
     """
     check_fits(
         [
@@ -111,6 +113,10 @@ def train_offpolicy(
         for i in range(cfg.num_workers)
     ]
 
+    if getattr(algo_cfg, "bc_weight", 0.0) > 0:
+        if bc_teacher is None:
+            raise UserError(f"{cfg.algo}.bc_weight > 0 needs a BC teacher for this env")
+        ray.get(learner.set_bc_teacher.remote(bc_teacher))
     if cfg.teacher_fraction > 0:
         if teacher is None:
             raise UserError("train.teacher_fraction > 0 needs a teacher controller for this env")

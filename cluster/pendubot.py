@@ -95,6 +95,10 @@ class PendubotTrainConfig:
     train: OffPolicyConfig = field(default_factory=_default_train)
     eval_seconds: float = 10.0
     solved_hold_error_rad: float = 0.05  # every target held this well over the last 3 s of evaluation
+    # the energy+LQR teacher (accel plant): LQR state weights, and for train.tqc.bc_weight the cost-to-go
+    # below which its balancing action is a BC target (None: its own LQR hand-over threshold)
+    teacher_q: list[float] = field(default_factory=lambda: [10.0, 10.0, 1.0, 1.0])
+    teacher_bc_gate: float | None = None
 
 
 class ObservationTeacher:
@@ -113,11 +117,28 @@ class ObservationTeacher:
         return self.controller(x, obs[:, 6])[:, None]
 
 
-def teacher_for(plant: str) -> ObservationTeacher:
-    """The energy-swing-up + LQR baseline of the plant, acting on observations."""
-    from dexray.planners.pendubot_control import EnergyLQRAccel, EnergyLQRTorque
+def _accel_teacher(q):
+    from dexray.planners.pendubot_control import EnergyLQRAccel
 
-    return ObservationTeacher(EnergyLQRAccel() if plant == "accel" else EnergyLQRTorque(dt=0.01))
+    if len(q) != 4:
+        raise UserError(f"teacher_q needs 4 state weights (θ1, θ2, θ̇1, θ̇2), not {list(q)}")
+    return EnergyLQRAccel(Q=np.diag(np.asarray(q, dtype=float)))
+
+
+def teacher_for(plant: str, q=(10.0, 10.0, 1.0, 1.0)) -> ObservationTeacher:
+    """The energy-swing-up + LQR baseline of the plant, acting on observations (``q``: accel LQR weights)."""
+    from dexray.planners.pendubot_control import EnergyLQRTorque
+
+    return ObservationTeacher(_accel_teacher(q) if plant == "accel" else EnergyLQRTorque(dt=0.01))
+
+
+def bc_teacher_for(cfg: PendubotTrainConfig):
+    """The LQR balancing law the TQC actor is regularised towards (``train.tqc.bc_weight > 0``)."""
+    from dexray.cluster.pendubot_teacher import LQRTeacher
+
+    if cfg.env.plant != "accel":
+        raise UserError("train.tqc.bc_weight has an LQR teacher for the accel plant only")
+    return LQRTeacher(_accel_teacher(cfg.teacher_q), TARGETS, cfg.teacher_bc_gate)
 
 
 def bundle_from_weights(
@@ -247,6 +268,7 @@ def train(
         return evaluate(bundle_from_weights(weights, cfg, command).controller(), cfg)
 
     done = 0 if state is None or "driver" not in state else state["driver"]["env_steps"]
+    bc_wanted = cfg.train.algo == "tqc" and cfg.train.tqc.bc_weight > 0
     with MetricsLogger(run) as logger, progress(cfg.train.total_env_steps, "pendubot TQC", start=done) as bar:
         driver, weights = train_offpolicy(
             cfg.train,
@@ -258,7 +280,8 @@ def train(
             resume=state,
             bar=bar,
             max_seconds=max_seconds,
-            teacher=teacher_for(cfg.env.plant) if cfg.train.teacher_fraction > 0 else None,
+            teacher=teacher_for(cfg.env.plant, cfg.teacher_q) if cfg.train.teacher_fraction > 0 else None,
+            bc_teacher=bc_teacher_for(cfg) if bc_wanted else None,
         )
     final = evaluate(bundle_from_weights(weights, cfg, command).controller(), cfg)
     bundle = bundle_from_weights(

@@ -107,6 +107,11 @@ def hil(
     ideal: bool = typer.Option(False, "--ideal", help="No sim-to-real gap (θ̈1 = u exactly, exact sensing)."),
     plot: Path = typer.Option(None, "--plot", help="Write θ1/θ2/u traces from the recording (PNG)."),
     seed: int = typer.Option(0, "--seed"),
+    offline: bool = typer.Option(
+        False,
+        "--offline",
+        help="The same physics and protocol stepped in one process, faster than real time (no bus, no MCAP).",
+    ),
 ) -> None:
     """Run the rig scenario: swing-up → 0 → −30° → +30° → 0 → push → recovery, over Zenoh."""
     from dexray.actors.hardware.pendubot_metrics import metrics_json
@@ -115,11 +120,17 @@ def hil(
 
     if plot is not None and record is None:
         raise UserError("--plot reads the recording: give --record OUT.mcap as well")
+    if offline and record is not None:
+        raise UserError("--offline has no bus to record: drop --record")
     target = policy if policy == "energy-lqr" else str(policy)
     controller = _controller(target) if policy == "energy-lqr" else target
-    metrics = run_hil_scenario(
-        controller, seconds, record, rate_hz=rate_hz, gap=RigGap.ideal() if ideal else RigGap(), seed=seed
-    )
+    gap = RigGap.ideal() if ideal else RigGap()
+    if offline:
+        from dexray.actors.hardware.pendubot_offline import run_offline_scenario
+
+        metrics = run_offline_scenario(controller, gap, seconds=seconds, rate_hz=rate_hz, seed=seed)
+    else:
+        metrics = run_hil_scenario(controller, seconds, record, rate_hz=rate_hz, gap=gap, seed=seed)
     text = metrics_json(metrics)
     if json_out is not None:
         atomic_write_text(json_out, text + "\n")

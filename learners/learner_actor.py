@@ -30,6 +30,10 @@ class OffPolicyLearner:
         self.batch_size = algo_cfg.batch_size
         self.version = 0
 
+    def set_bc_teacher(self, teacher) -> None:
+        """The teacher of the algorithm's actor regulariser (TQC ``bc_weight``), sent once by the driver."""
+        self.algo.set_bc_teacher(teacher)
+
     def add(self, *batches) -> int:
         for batch in batches:
             self.replay.add(*batch.flat_transitions())

@@ -3,6 +3,12 @@
 N critics each predict M return quantiles; the target pools all N·M atoms of the target critics,
 drops the top d·N and regresses every critic onto the rest with the quantile Huber loss. The
 entropy temperature is tuned automatically towards −dim(A).
+
+Optionally (``bc_weight > 0`` and a teacher from :meth:`TQC.set_bc_teacher`) the actor is also pulled
+towards a teacher's action on the states the teacher gates in, TD3+BC-style (Fujimoto & Gu, 2021): per
+state, −Q(s, π(s)) + bc_weight · mean|Q| · g(s) · ‖tanh μ(s) − a_T(s)‖². The squared distance uses the
+deterministic action (the one a PolicyBundle runs) and is scaled by the batch's mean |Q| so the weight is
+independent of the reward's scale; it is exactly zero where the gate g is 0.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ class TQCConfig:
     buffer_size: int = 1_000_000
     target_entropy: float | None = None  # None → −dim(A)
     init_alpha: float = 1.0
+    bc_weight: float = 0.0  # teacher regulariser on the actor (see the module docstring); 0 = plain TQC
 
 
 def quantile_huber_loss_pairwise(
@@ -115,6 +122,18 @@ class TQC:
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
         self.n_kept = cfg.n_quantiles * cfg.n_critics - cfg.drop_per_net * cfg.n_critics
         self.updates = 0
+        self.bc_teacher = None
+
+    def set_bc_teacher(self, teacher) -> None:
+        """``teacher(obs [B, obs_dim]) -> (action [B, act_dim] in [-1, 1], gate [B] in [0, 1])``, torch."""
+        self.bc_teacher = teacher
+
+    def bc_loss(self, obs: torch.Tensor) -> torch.Tensor:
+        """Mean over the batch of g(s)·‖tanh μ(s) − a_T(s)‖²: zero on states outside the teacher's gate."""
+        with torch.no_grad():
+            target, gate = self.bc_teacher(obs)
+        action, _ = self.actor(obs, deterministic=True)
+        return (gate * (action - target).pow(2).sum(-1)).mean()
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         obs, actions, next_obs = batch["obs"], batch["actions"], batch["next_obs"]
@@ -138,6 +157,12 @@ class TQC:
         q = self.critic(obs, new_actions).mean(dim=(1, 2))
         self.critic.requires_grad_(True)
         actor_loss = (alpha * logp - q).mean()
+        bc = None
+        if self.cfg.bc_weight > 0:
+            if self.bc_teacher is None:
+                raise RuntimeError("bc_weight > 0 needs a teacher: call set_bc_teacher first")
+            bc = self.bc_loss(obs)
+            actor_loss = actor_loss + self.cfg.bc_weight * q.detach().abs().mean() * bc
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.backward()
         self.actor_opt.step()
@@ -149,12 +174,15 @@ class TQC:
 
         polyak_update(self.critic_target, self.critic, self.cfg.tau)
         self.updates += 1
-        return {
+        metrics = {
             "critic_loss": critic_loss.item(),
             "actor_loss": actor_loss.item(),
             "alpha": alpha.item(),
             "entropy": -logp.mean().item(),
         }
+        if bc is not None:
+            metrics["bc_loss"] = bc.item()
+        return metrics
 
     def get_weights(self) -> dict[str, np.ndarray]:
         """The actor's weights as numpy arrays: what rollout workers and PolicyBundles need."""

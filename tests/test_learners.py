@@ -116,3 +116,42 @@ def test_learner_state_roundtrip_continues_identically():
     torch.manual_seed(3)
     mb = b.update(batch)
     assert ma == mb
+
+
+class _HalfPlaneTeacher:
+    """Teaches a = 0.5 on obs[0] > 0 (gate 1) and gates everything else out (it would teach −0.9 there)."""
+
+    def __call__(self, obs):
+        gate = (obs[:, 0] > 0).float()
+        return torch.where(gate[:, None] > 0, 0.5, -0.9).expand(-1, 1), gate
+
+
+def test_bc_regulariser_pulls_the_actor_to_the_teacher_only_inside_its_gate():
+    cfg = TQCConfig(actor_hidden=[32, 32], critic_hidden=[32, 32], batch_size=64, lr=3e-3, bc_weight=5.0)
+    tqc = TQC(2, 1, cfg, seed=0)
+    tqc.set_bc_teacher(_HalfPlaneTeacher())
+    outside = torch.tensor([[-1.0, 0.3], [-0.2, -0.7]])
+    assert tqc.bc_loss(outside).item() == 0.0  # exactly zero, and so no gradient, outside the gate
+    tqc.bc_loss(outside).backward()
+    assert all(p.grad is None or not p.grad.any() for p in tqc.actor.parameters())
+
+    gen = torch.Generator().manual_seed(0)
+    inside = torch.tensor([[0.8, 0.0], [0.3, -0.5]])
+    before = tqc.actor(inside, deterministic=True)[0]
+    for _ in range(300):  # a flat reward: the critic prefers no action, so the pull is the teacher's alone
+        obs = torch.rand(64, 2, generator=gen) * 2 - 1
+        batch = {"obs": obs, "actions": torch.rand(64, 1, generator=gen) * 2 - 1, "rewards": torch.ones(64)}
+        metrics = tqc.update(batch | {"next_obs": obs, "terminated": torch.zeros(64)})
+    after = tqc.actor(inside, deterministic=True)[0]
+    assert "bc_loss" in metrics
+    assert (after - 0.5).abs().max() < 0.1 < (before - 0.5).abs().max(), (before, after)
+    # nothing pulled the ungated half-plane to the teacher's −0.9 there
+    assert (tqc.actor(outside, deterministic=True)[0] + 0.9).abs().min() > 0.3
+
+
+def test_bc_weight_without_a_teacher_fails_loudly():
+    tqc = TQC(2, 1, TQCConfig(actor_hidden=[8], critic_hidden=[8], batch_size=4, bc_weight=1.0), seed=0)
+    obs = torch.zeros(4, 2)
+    batch = {"obs": obs, "actions": torch.zeros(4, 1), "rewards": torch.zeros(4), "next_obs": obs}
+    with pytest.raises(RuntimeError, match="set_bc_teacher"):
+        tqc.update(batch | {"terminated": torch.zeros(4)})

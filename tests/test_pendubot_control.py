@@ -57,3 +57,29 @@ def test_torque_baseline_lqr_stabilises_upright():
     c.reset(2)
     u = c(np.array([[0.05, -0.05, 0.0, 0.0], [np.pi, 0.0, 0.0, 0.0]]), np.zeros(2))
     assert c.balancing.tolist() == [True, False] and np.abs(u).max() <= 6.0
+
+
+def test_lqr_bc_teacher_is_the_baselines_balancing_law_inside_its_region():
+    """The TQC regulariser's teacher (torch, on observations) equals the baseline's LQR where it balances."""
+    import torch
+
+    from dexray.actors.envs.pendubot_dynamics import observation
+    from dexray.cluster.pendubot_teacher import LQRTeacher
+
+    ctrl = EnergyLQRAccel()
+    teacher = LQRTeacher(ctrl)
+    rng = np.random.default_rng(0)
+    tau = np.repeat(TARGETS, 200)
+    x = np.stack([tau, -tau, 0 * tau, 0 * tau], 1) + rng.normal(0, [0.05, 0.05, 0.3, 0.3], (600, 4))
+    x[::2] = np.stack([np.pi + 0 * tau[::2], 0 * tau[::2], 0 * tau[::2], 0 * tau[::2]], 1)  # hanging
+    action, gate = teacher(torch.tensor(observation(x, tau), dtype=torch.float32))
+    e = state_error(x, tau)
+    u_lqr, cost = np.empty(600), np.empty(600)
+    for i in range(600):
+        K, S = ctrl.lqr(tau[i])
+        u_lqr[i], cost[i] = -(K @ e[i])[0], e[i] @ S @ e[i]
+    inside = cost < ctrl.gains.rho_in
+    assert inside[1::2].mean() > 0.9 and not inside[::2].any()
+    assert np.array_equal(gate.numpy() > 0, inside)
+    expected = np.clip(u_lqr, -100, 100) / 100
+    assert np.allclose(action[:, 0].numpy()[inside], expected[inside], atol=1e-4)

@@ -267,3 +267,23 @@ def test_lqr_holds_the_rig_upright_over_the_bus(tmp_path):
     assert len(state["seq"]) >= 0.8 * out["plant"]["states_published"] and np.all(np.diff(state["seq"]) > 0)
     commands = read_channel(out["record"], keys.command)
     assert np.all(np.abs(commands["u"]) <= 100.0) and np.all(np.diff(commands["seq"]) > 0)
+
+
+def test_offline_scenario_scores_the_baseline_like_the_rig():
+    """The in-process replica of the full scenario: ideal gap ≈ the seed model, default gap ≈ the HIL run.
+
+    Tolerances: the energy+LQR baseline's HIL runs (default gap) score hold_error 0.04–0.06 rad with
+    recovery, and the replica 0.04–0.057 over seeds; with no gap its LQR holds to under 0.02 rad.
+    """
+    from dexray.actors.hardware.pendubot_offline import run_offline_scenario
+    from dexray.planners.pendubot_control import EnergyLQRAccel
+
+    ideal = run_offline_scenario(EnergyLQRAccel(), RigGap.ideal(), latency_s=0.001)
+    assert ideal["swingup_time_s"] < 3.0 and ideal["recovered"] and ideal["hold_error_rad"] < 0.02
+    assert [p["target_deg"] for p in ideal["hold_error_by_target"]] == [0.0, -30.0, 30.0, 0.0]
+    rig = run_offline_scenario(EnergyLQRAccel(), RigGap(), seed=0)
+    assert rig["swingup_time_s"] < 4.0 and rig["recovered"]
+    assert 0.02 < rig["hold_error_rad"] < 0.1  # the gap (Coulomb friction on link 2 above all) costs accuracy
+    assert rig["measured"].shape == (23_000, 5)
+    again = run_offline_scenario(EnergyLQRAccel(), RigGap(), seed=0)
+    assert again["hold_error_rad"] == rig["hold_error_rad"]  # deterministic for a seed
