@@ -1,11 +1,13 @@
 """The G1 teacher pipeline (VIRAL stage 1): RSI demonstrations → privileged PPO → teacher policy file.
 
 `record` makes the RSI demo file with the scripted demonstrator; `train_teacher` is what
-`dexray g1 teacher train` runs: PPO (`learners.ppo`) on rollout workers (`actors.rollout`) of the
-embedded two-core cluster or any Ray cluster, checkpointed every few iterations for `--resume`, with
-metrics (cycle success, cycles, cycle time, stage reached, return) and learning-curve plots in the run
-directory. `evaluate_teacher` runs deterministic episodes from fresh starts; `bench_g1` measures the
-env's steps/s per core against plain `mj_step` of the same model in one run.
+`dexray g1 teacher train` runs: PPO (`learners.ppo`) through the shared on-policy driver
+(`cluster.onpolicy`) on rollout workers (`actors.rollout`) of the embedded two-core cluster or any Ray
+cluster, checkpointed every few iterations for `--resume`, with metrics (cycle success, cycles, cycle
+time, stage reached, return) and learning-curve plots in the run directory; `--init-bc` starts it from a
+behaviour-cloned actor and critic (`cluster.g1_bc`, `dexray g1 teacher bcdata|bc`).
+`evaluate_teacher` runs deterministic episodes from fresh starts; `bench_g1` measures the env's steps/s
+per core against plain `mj_step` of the same model in one run.
 
 PPO settings: the paper's where they fit (γ 0.998, entropy 0.01, value coefficient 1, initial noise
 std 0.5, MLP [512, 256, 128]); its learning rate 2e-5 was tuned for 32,768 envs, our batches are
@@ -100,6 +102,10 @@ class TeacherTrainConfig:
     episode_window: int = 50  # finished episodes behind the logged success rates
     eval_episodes: int = 4  # deterministic fresh-start episodes at the end (0: none)
     seed: int = 0
+    init_bc: str = ""  # a `dexray g1 teacher bc` run's bc.pt: start actor and critic from it
+    bc_coef: float = 0.0  # weight of the BC term in the PPO loss at the first iteration (0: none)
+    bc_decay_iterations: int = 50  # the BC weight falls linearly to 0 over this many iterations
+    bc_data: str = ""  # demonstrator dataset for the BC term; empty: the one init_bc was trained on
     ppo: PPOConfig = field(default_factory=_paper_ppo)
 
 
@@ -179,38 +185,23 @@ class TeacherPolicy:
         return np.clip(x, -1.0, 1.0)
 
     def save(self, path: str | Path) -> Path:
-        import json
-
-        from dexray.cluster.rundir import atomic_path
+        from dexray.actors.envs.g1_files import write_npz
 
         arrays = {}
         for i, (w, b) in enumerate(self.layers):
             arrays[f"w{i}"], arrays[f"b{i}"] = w, b
-        path = Path(path)
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez(f, meta=np.array(json.dumps(self.meta)), **arrays)
-        return path
+        return write_npz(path, self.meta, arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> TeacherPolicy:
-        import json
-
+        from dexray.actors.envs.g1_files import read_npz
         from dexray.actors.envs.g1_obs import ACTION_DIM, OBS_LAYOUT, TEACHER_DIM
 
-        path = Path(path)
-        if not path.is_file():
-            raise UserError(f"teacher policy not found: {path}")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                n = sum(1 for k in z.files if k.startswith("w"))
-                layers = [(z[f"w{i}"], z[f"b{i}"]) for i in range(n)]
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as err:
-            raise UserError(f"{path} is not a dexray G1 teacher policy ({type(err).__name__})") from None
-        if meta.get("format") != POLICY_FORMAT:
-            raise UserError(
-                f"{path}: policy format {meta.get('format')!r}, this dexray reads {POLICY_FORMAT!r}"
-            )
+        meta, arrays = read_npz(path, "dexray G1 teacher policy", POLICY_FORMAT)
+        n = sum(1 for k in arrays if k.startswith("w"))
+        if n == 0 or any(f"b{i}" not in arrays or f"w{i}" not in arrays for i in range(n)):
+            raise UserError(f"{path} is not a dexray G1 teacher policy (its layers are incomplete)")
+        layers = [(arrays[f"w{i}"], arrays[f"b{i}"]) for i in range(n)]
         if meta.get("obs_layout") != OBS_LAYOUT or layers[0][0].shape[0] != TEACHER_DIM:
             raise UserError(
                 f"{path} was trained on observation layout {meta.get('obs_layout')!r} "
@@ -339,19 +330,23 @@ def train_teacher(
     max_seconds: float | None = None,
     command: str | None = None,
 ):
-    """Train the privileged teacher; returns (run directory, policy path, final evaluation)."""
-    import ray
+    """Train the privileged teacher; returns (run directory, policy path, final evaluation).
+
+    The loop is the shared on-policy driver (`cluster.onpolicy.train_onpolicy`); this adds what the
+    teacher needs through its hooks: episode-window success rates in every row, checkpoints every
+    `checkpoint_every` iterations, an env-step budget, and (with `init_bc`) a behaviour-cloned start
+    plus an optional decaying BC term (`cluster.g1_bc`).
+    """
     import torch
 
     from dexray.actors.envs.g1_obs import ACTION_DIM, OBS_LAYOUT, TEACHER_DIM
     from dexray.actors.envs.g1_placepick import ENV_ID, G1PlacePickConfig
-    from dexray.actors.rollout import PolicySpec, remote_rollout_worker
     from dexray.cluster.config import save_config
     from dexray.cluster.metrics import MetricsLogger
-    from dexray.cluster.onpolicy import concat_batches
+    from dexray.cluster.onpolicy import OnPolicyConfig, train_onpolicy
     from dexray.cluster.progress import progress
     from dexray.cluster.rundir import RunDir, load_latest_checkpoint, save_checkpoint
-    from dexray.cluster.runtime import Demand, check_fits, connect
+    from dexray.cluster.runtime import connect
     from dexray.learners.ppo import PPO
 
     command = command or current_command()
@@ -376,92 +371,93 @@ def train_teacher(
             )
     else:
         run = RunDir.create("g1", cfg.name, root=run_root)
+    ppo = PPO(TEACHER_DIM, ACTION_DIM, cfg.ppo, seed=cfg.seed)
+    bc_aux = None
+    if cfg.init_bc:
+        from dexray.cluster.g1_bc import BCAuxLoss, load_bc_init
+
+        init = load_bc_init(cfg.init_bc, cfg.ppo.hidden)
+        if state is None:  # a resumed run has its own (fine-tuned) weights
+            ppo.policy.actor.load_state_dict(init["actor"])
+            ppo.policy.critic.load_state_dict(init["critic"])
+        if cfg.bc_coef > 0:
+            bc_aux = BCAuxLoss(cfg.bc_data or init["dataset"], cfg.bc_coef, cfg.bc_decay_iterations, cfg.seed)
     save_config(cfg, run.config_path)
     connect(address)
-    check_fits([Demand("g1 rollout worker", {"CPU": cfg.worker_cpus}, cfg.num_workers)])
-    ppo = PPO(TEACHER_DIM, ACTION_DIM, cfg.ppo, seed=cfg.seed)
-    env_steps, iteration, window = 0, 0, []
+    progress_state = {"env_steps": 0, "iteration": 0, "window": []}
     if state is not None:
         ppo.load_state_dict(state["learner"])
-        env_steps, iteration, window = int(state["env_steps"]), int(state["iteration"]), list(state["window"])
-    spec = PolicySpec(kind="gaussian_ac", hidden=list(cfg.ppo.hidden))
-    cls = remote_rollout_worker(num_cpus=cfg.worker_cpus)
-    seed = cfg.seed + 7919 * iteration  # a resumed run does not replay its first episodes
-    workers = [
-        cls.options(scheduling_strategy="SPREAD").remote(
-            ENV_ID, cfg.envs_per_worker, spec, seed=seed, worker_index=i, env_kwargs=env_kwargs
+        progress_state.update(
+            env_steps=int(state["env_steps"]), iteration=int(state["iteration"]), window=list(state["window"])
         )
-        for i in range(cfg.num_workers)
-    ]
+    start_iteration = progress_state["iteration"]
 
     def checkpoint() -> None:
         save_checkpoint(
             run,
-            env_steps,
+            progress_state["env_steps"],
             {
                 "learner": ppo.state_dict(),
-                "env_steps": env_steps,
-                "iteration": iteration,
-                "window": window,
+                **progress_state,
                 "obs_layout": OBS_LAYOUT,
                 "obs_dim": TEACHER_DIM,
             },
         )
 
-    started = time.monotonic()
-    try:
-        with (
-            MetricsLogger(run) as logger,
-            progress(cfg.total_env_steps, "G1 teacher PPO", start=env_steps) as bar,
-        ):
-            while env_steps < cfg.total_env_steps:
-                if max_seconds is not None and time.monotonic() - started > max_seconds:
-                    break
-                t0 = time.monotonic()
-                weights = ray.put(ppo.get_weights())
-                refs = []
-                for w in workers:
-                    w.set_weights.remote(weights, iteration)
-                    refs.append(w.sample.remote(cfg.steps_per_iteration))
-                batches = []
-                for ref in refs:
-                    try:
-                        batches.append(ray.get(ref))
-                    except ray.exceptions.RayActorError:
-                        continue  # restarted by Ray; it gets the weights again next iteration
-                if not batches:
-                    continue
-                batch = concat_batches(batches)
-                sample_s = time.monotonic() - t0
-                stats = ppo.update(batch)
-                env_steps += batch.env_steps
-                iteration += 1
-                window = (window + _episode_rows(batch.episodes))[-cfg.episode_window :]
-                row = {
-                    "iteration": iteration,
-                    "train/reward_mean": float(batch.rewards.mean()),
-                    "train/std": float(ppo.policy.log_std.detach().exp().mean()),
-                    "time/sample_s": sample_s,
-                    "time/update_s": time.monotonic() - t0 - sample_s,
-                    "time/env_steps_per_s": batch.env_steps / max(sample_s, 1e-9),
-                    **{f"train/{k}": v for k, v in stats.items()},
-                    **_window_stats(window),
-                }
-                logger.log(env_steps, **row)
-                bar.advance(
-                    batch.env_steps,
-                    success=row.get("episode/cycle_success", float("nan")),
-                    ret=row.get("episode/return_mean", float("nan")),
-                )
-                if iteration % cfg.checkpoint_every == 0:
-                    checkpoint()
-        checkpoint()
-    finally:
-        for w in workers:
-            ray.kill(w)
+    def extend_row(batch, row: dict) -> None:
+        window = (progress_state["window"] + _episode_rows(batch.episodes))[-cfg.episode_window :]
+        progress_state["window"] = window
+        row["iteration"] = progress_state["iteration"] + 1
+        row["train/reward_mean"] = float(batch.rewards.mean())
+        row["train/std"] = float(ppo.policy.log_std.detach().exp().mean())
+        row.update(_window_stats(window))
+
+    driver = OnPolicyConfig(
+        num_workers=cfg.num_workers,
+        envs_per_worker=cfg.envs_per_worker,
+        steps_per_iteration=cfg.steps_per_iteration,
+        iterations=10**12,  # the env-step budget ends the run
+        worker_cpus=cfg.worker_cpus,
+        seed=cfg.seed,
+        ppo=cfg.ppo,
+    )
+    with (
+        MetricsLogger(run) as logger,
+        progress(cfg.total_env_steps, "G1 teacher PPO", start=progress_state["env_steps"]) as bar,
+    ):
+
+        def on_iteration(it: int, row: dict) -> None:
+            bar.advance(
+                row["env_steps"] - progress_state["env_steps"],
+                success=row.get("episode/cycle_success", float("nan")),
+                ret=row.get("episode/return_mean", float("nan")),
+            )
+            progress_state["env_steps"], progress_state["iteration"] = row["env_steps"], it + 1
+            if (it + 1) % cfg.checkpoint_every == 0:
+                checkpoint()
+
+        train_onpolicy(
+            driver,
+            ENV_ID,
+            env_kwargs,
+            logger=logger,
+            on_iteration=on_iteration,
+            ppo=ppo,
+            start_iteration=start_iteration,
+            start_env_steps=progress_state["env_steps"],
+            max_seconds=max_seconds,
+            max_env_steps=cfg.total_env_steps,
+            worker_seed=cfg.seed + 7919 * start_iteration,  # a resumed run does not replay its first episodes
+            extend_row=extend_row,
+            aux_loss=(lambda it: bc_aux.at(it - start_iteration)) if bc_aux is not None else None,
+        )
+    checkpoint()
+    env_steps, iteration = progress_state["env_steps"], progress_state["iteration"]
     policy = TeacherPolicy.from_actor_state(
         {k: v.detach().numpy() for k, v in ppo.policy.state_dict().items()},
-        _policy_meta(cfg, command, {"env_steps": env_steps, "iterations": iteration}),
+        _policy_meta(
+            cfg, command, {"env_steps": env_steps, "iterations": iteration, "init_bc": cfg.init_bc or None}
+        ),
     )
     final = {}
     if cfg.eval_episodes > 0:

@@ -37,11 +37,61 @@ def demos_cmd(
     print(f"demos: {out}")
 
 
+@teacher_app.command("bcdata")
+def bcdata_cmd(
+    out: Path = typer.Option(..., "--out", help="Write the BC data file here (.npz)."),
+    episodes: int = typer.Option(40, "--episodes", help="Fresh-start episodes."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
+    noise: float = typer.Option(0.0, "--noise", help="DART: Gaussian noise on the executed action."),
+    policy: Path = typer.Option(
+        None, "--policy", help="DAgger: this teacher.npz acts, the demonstrator labels."
+    ),
+    beta: float = typer.Option(0.0, "--beta", help="DAgger: fraction of episodes the demonstrator acts."),
+    cycles: int = typer.Option(3, "--cycles", help="Cycles per episode."),
+) -> None:
+    """Record (observation, demonstrator action, reward) data for behaviour cloning."""
+    from dexray.cluster.g1 import G1EnvConfig
+    from dexray.cluster.g1_bc import record
+
+    if episodes < 1 or cycles < 1 or noise < 0 or not 0 <= beta <= 1:
+        raise UserError("--episodes and --cycles must be at least 1, --noise ≥ 0, --beta in [0, 1]")
+    env = G1EnvConfig(max_cycles=cycles, max_seconds=30.0 * (cycles + 1))
+    stats = record(
+        out, episodes, seed=seed, noise=noise, policy=str(policy) if policy else None, beta=beta, env=env
+    )
+    print(json.dumps(stats, indent=2, default=float))
+    print(f"BC data: {out}")
+
+
+@teacher_app.command("bc")
+def bc_cmd(
+    data: list[Path] = typer.Option(
+        ..., "--data", help="BC data file(s) from `bcdata` (repeat to aggregate)."
+    ),
+    config: Path = typer.Option(None, "--config", help="YAML file overriding the defaults."),
+    set_: list[str] = typer.Option([], "--set", help="Override one key, e.g. --set epochs=20."),
+    run_root: Path = typer.Option(Path("runs"), "--run-root", help="Where run directories are created."),
+) -> None:
+    """Behaviour-clone the demonstrator into the teacher network; writes bc.pt (for `train --init-bc`)."""
+    from dexray.cluster.config import load_config
+    from dexray.cluster.g1_bc import BCConfig, train_bc
+
+    cfg = load_config(BCConfig, config, list(set_))
+    cfg.data = [str(p) for p in data]
+    run, init, final = train_bc(cfg, run_root=str(run_root))
+    print(json.dumps(final, indent=2, default=float))
+    print(
+        f"run directory: {run.path}\ninit: {init}\n"
+        f"policy: {run.path / 'teacher.npz'}\nreport: {run.report_path}"
+    )
+
+
 @teacher_app.command("train")
 def train_cmd(
     config: Path = typer.Option(None, "--config", help="YAML file overriding the defaults."),
     set_: list[str] = typer.Option([], "--set", help="Override one key, e.g. --set num_workers=1."),
     demos: Path = typer.Option(None, "--demos", help="RSI demo file (sets env.demos); none: no RSI."),
+    init_bc: Path = typer.Option(None, "--init-bc", help="Start from a `bc` run's bc.pt (sets init_bc)."),
     resume: Path = typer.Option(None, "--resume", help="Continue the run in this run directory."),
     run_root: Path = typer.Option(Path("runs"), "--run-root", help="Where run directories are created."),
     max_minutes: float = typer.Option(None, "--max-minutes", help="Stop (and checkpoint) after this long."),
@@ -51,7 +101,9 @@ def train_cmd(
     from dexray.cluster.config import load_config
     from dexray.cluster.g1 import TeacherTrainConfig, train_teacher
 
-    overrides = list(set_) + ([f"env.demos={demos}"] if demos else [])
+    overrides = (
+        list(set_) + ([f"env.demos={demos}"] if demos else []) + ([f"init_bc={init_bc}"] if init_bc else [])
+    )
     if resume is not None:
         config = config or Path(resume) / "config.yaml"
         if not Path(config).is_file():

@@ -53,8 +53,12 @@ class PPO:
         self.rng = np.random.default_rng(seed)
         self.updates = 0
 
-    def update(self, batch) -> dict[str, float]:
-        """One PPO iteration on a TrajectoryBatch with ``log_prob``, ``value`` and ``next_value`` extras."""
+    def update(self, batch, aux_loss=None) -> dict[str, float]:
+        """One PPO iteration on a TrajectoryBatch with ``log_prob``, ``value`` and ``next_value`` extras.
+
+        ``aux_loss(policy) -> scalar tensor``, when given, is added to every minibatch's loss (e.g. a
+        behaviour-cloning term that keeps a demonstration-initialised actor from forgetting early).
+        """
         cfg = self.cfg
         done = np.logical_or(batch.terminated, batch.truncated).astype(np.float32)
         adv, ret = gae(
@@ -117,11 +121,17 @@ class PPO:
                 else:
                     value_loss = (value - ret[idx]).pow(2).mean()
                 loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
+                if aux_loss is not None:
+                    aux = aux_loss(self.policy)
+                    loss = loss + aux
+                    stats["aux_loss"] = stats.get("aux_loss", 0.0) + float(aux.detach())
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
                 self.opt.step()
-                for key, val in zip(stats, (surrogate, value_loss, entropy, kl)):
+                for key, val in zip(
+                    ("policy_loss", "value_loss", "entropy", "kl"), (surrogate, value_loss, entropy, kl)
+                ):
                     stats[key] += float(val.detach())
                 steps += 1
         self.updates += 1

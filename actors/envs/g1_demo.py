@@ -140,6 +140,12 @@ class ScriptedDemonstrator:
 
     # -- the policy -------------------------------------------------------------------------------
     def __call__(self, env) -> np.ndarray:
+        """This step's action: the one that moves the env's command towards `command_target`."""
+        return self.to_action(env.unwrapped, self.command_target(env))
+
+    def command_target(self, env) -> np.ndarray:
+        """The full WBC command vector the demonstrator wants this step (advances its phase state: call
+        once per step)."""
         env = env.unwrapped
         if self.m is not env.model:
             self.reset(env)
@@ -215,7 +221,7 @@ class ScriptedDemonstrator:
             want[_FINGER0 + HAND_JOINT_NAMES.index(name)] = value
         for name, value in hand_closure("left", 0.0).items():
             want[_FINGER0 + HAND_JOINT_NAMES.index(name)] = value
-        return self.to_action(env, want)
+        return want
 
     def _grasp(self, env, tg, heading, table_h, dt) -> np.ndarray:
         t = env.task

@@ -17,7 +17,6 @@ or state size is a `UserError` naming the mismatch (one line).
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -124,12 +123,9 @@ class DemoSet:
         return int(self.meta.get("num_demos", len(np.unique(self.arrays["demo"]))))
 
     def save(self, path: str | Path) -> Path:
-        from dexray.cluster.rundir import atomic_path
+        from dexray.actors.envs.g1_files import write_npz
 
-        path = Path(path)
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:
-            np.savez_compressed(f, meta=np.array(json.dumps(self.meta)), **self.arrays)
-        return path
+        return write_npz(path, self.meta, self.arrays, compressed=True)
 
     @classmethod
     def load(cls, path: str | Path, env=None) -> DemoSet:
@@ -158,14 +154,9 @@ class DemoSet:
 
     @classmethod
     def _read(cls, path: Path) -> DemoSet:
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                meta = json.loads(str(z["meta"]))
-                arrays = {k: z[k] for k in _ARRAYS}
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as err:
-            raise UserError(f"{path} is not a dexray G1 RSI demo file ({type(err).__name__})") from None
-        if meta.get("format") != FORMAT:
-            raise UserError(f"{path}: demo format {meta.get('format')!r}, this dexray reads {FORMAT!r}")
+        from dexray.actors.envs.g1_files import read_npz
+
+        meta, arrays = read_npz(path, "dexray G1 RSI demo file", FORMAT, keys=_ARRAYS)
         for key, want in (("scene_version", SCENE_VERSION), ("task_version", _task_version())):
             if meta.get(key) != want:
                 raise UserError(
