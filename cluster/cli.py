@@ -28,6 +28,8 @@ app.add_typer(bench_app, name="bench")
 
 def _register_subapps() -> None:
     from dexray.cluster.cluster_cli import app as cluster_app
+    from dexray.cluster.ctr_cli import app as ctr_app
+    from dexray.cluster.ctr_cli import bench_ctr_cmd
     from dexray.cluster.g1_cli import app as g1_app
     from dexray.cluster.g1_cli import bench_g1_cmd
     from dexray.cluster.grasp_cli import app as grasp_app
@@ -39,7 +41,9 @@ def _register_subapps() -> None:
     app.add_typer(grasp_app, name="grasp")
     app.add_typer(g1_app, name="g1")
     app.add_typer(piano_app, name="piano")
+    app.add_typer(ctr_app, name="ctr")
     bench_app.command("g1")(bench_g1_cmd)
+    bench_app.command("ctr")(bench_ctr_cmd)
 
 
 _register_subapps()

@@ -8,9 +8,14 @@ from pathlib import Path
 
 import typer
 
-app = typer.Typer(help="Contact-Trust-Region planning: the Allegro-cube roadmap served by planner actors.")
+app = typer.Typer(
+    help="Contact-Trust-Region planning: the Allegro-cube roadmap served by planner actors"
+    " (measurements: `dexray bench ctr`).",
+    no_args_is_help=True,
+)
 roadmap_app = typer.Typer(
-    help="Build the roadmap with planner actors, query it, execute it on the MuJoCo plant."
+    help="Build the roadmap with planner actors, query it, execute it on the MuJoCo plant.",
+    no_args_is_help=True,
 )
 app.add_typer(roadmap_app, name="roadmap")
 
@@ -93,3 +98,75 @@ def execute_cmd(
         resume=resume,
     )
     print(json.dumps(out, indent=2, default=float))
+
+
+def _systems(text: str) -> tuple[str, ...]:
+    from dexray.cluster.errors import UserError
+    from dexray.planners.ctr.setups import SYSTEMS
+
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
+    bad = [s for s in names if s not in SYSTEMS]
+    if bad or not names:
+        raise UserError(f"unknown CTR system {', '.join(bad) or repr(text)}; known: {', '.join(SYSTEMS)}")
+    return names
+
+
+def _numbers(text: str, kind, flag: str) -> tuple:
+    from dexray.cluster.errors import UserError
+
+    try:
+        vals = tuple(kind(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise UserError(f"{flag} takes comma-separated {kind.__name__}s, not {text!r}") from None
+    if not vals or min(vals) <= 0:
+        raise UserError(f"{flag} needs positive values, got {text!r}")
+    return vals
+
+
+def bench_ctr_cmd(
+    json_out: Path = typer.Option(None, "--json", help="Write the result here as JSON."),
+    work_dir: Path = typer.Option(
+        Path("runs/ctr-bench"), "--work-dir", help="Episodes, plots and the roadmap run (resumable)."
+    ),
+    goals: int = typer.Option(100, "--goals", min=0, help="Ablation goals per system (0: skip)."),
+    systems: str = typer.Option(
+        "planar_pushing,iiwa_bimanual,allegro_hand", "--systems", help="Comma-separated ablation systems."
+    ),
+    sweep_goals: int = typer.Option(8, "--sweep-goals", min=0, help="Goals per r x H cell (0: skip)."),
+    sweep_radii: str = typer.Option(
+        "0.005,0.01,0.02,0.04,0.08", "--sweep-radii", help="Trust-region radii r of the sweep."
+    ),
+    sweep_horizons: str = typer.Option("2,5,10,20,30", "--sweep-horizons", help="Horizons H of the sweep."),
+    second_order_goals: int = typer.Option(
+        10, "--second-order-goals", min=0, help="Goals per system for open/closed loop (0: skip)."
+    ),
+    roadmap: bool = typer.Option(
+        True, "--roadmap/--no-roadmap", help="Build the Allegro roadmap and tour it."
+    ),
+    roadmap_quick: bool = typer.Option(False, "--roadmap-quick", help="The small (16-yaw) roadmap."),
+    tour_edges: int = typer.Option(150, "--tour-edges", min=0, help="Edges of the roadmap tour."),
+    workers: int = typer.Option(2, "--workers", min=1, help="Planner actors of the roadmap build."),
+    budget_s: float = typer.Option(None, "--budget-s", help="Stop after this many seconds; rerun resumes."),
+    quick: bool = typer.Option(False, "--quick", help="Smoke-test sizes (3 goals, 3x3 sweep, 4 edges)."),
+    address: str = typer.Option(None, "--address", help="Ray cluster; default RAY_ADDRESS, else embedded."),
+) -> None:
+    """R-CTR vs CTR vs ETR, the r x H sweep, open vs closed loop, SOCP p50/p99, roadmap build and tour."""
+    from dexray.cluster.ctr_bench import bench_ctr
+
+    bench_ctr(
+        json_out,
+        work_dir,
+        n_goals=goals,
+        systems=_systems(systems),
+        sweep_goals=sweep_goals,
+        sweep_radii=_numbers(sweep_radii, float, "--sweep-radii"),
+        sweep_horizons=_numbers(sweep_horizons, int, "--sweep-horizons"),
+        second_order_goals=second_order_goals,
+        roadmap=roadmap,
+        roadmap_quick=roadmap_quick,
+        tour_edges=tour_edges,
+        workers=workers,
+        budget_s=budget_s,
+        address=address,
+        quick=quick,
+    )

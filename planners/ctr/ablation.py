@@ -111,20 +111,22 @@ def ablation(
 ) -> bool:
     """Run the missing (system, method, goal) episodes; False if the budget ran out first."""
     t0 = time.perf_counter()
-    for name in systems:
-        setup = make_setup(name)
-        goals = sample_goals(setup, n_goals, seed=seed)
-        planners = {}
-        for i in range(n_goals):  # goal-major: a partial study still compares the methods on the same goals
+    setups = {name: make_setup(name) for name in systems}
+    goals = {name: sample_goals(su, n_goals, seed=seed) for name, su in setups.items()}
+    planners: dict = {}
+    # goal-major over systems and methods: a run cut by its budget still compares every method of every
+    # system on the same goals (sample_goals' first k goals do not depend on n_goals)
+    for i in range(n_goals):
+        for name, setup in setups.items():
             for kind in methods:
                 key = f"ablation/{name}/{kind}/seed{seed}/{i}"
                 if results.done(key):
                     continue
                 if not _budget_left(t0, budget_s):
                     return False
-                if kind not in planners:
-                    planners[kind] = setup.trajopt(kind)
-                row = run_episode(setup, goals[i], kind, trajopt=planners[kind])
+                if (name, kind) not in planners:
+                    planners[name, kind] = setup.trajopt(kind)
+                row = run_episode(setup, goals[name][i], kind, trajopt=planners[name, kind])
                 results.add(key, {"study": "ablation", "system": name, "method": kind, "goal": i, **row})
                 if on_episode:
                     on_episode(key, row)
@@ -228,11 +230,22 @@ def _stats(rows: list[dict]) -> dict:
     }
 
 
-def summarise(results: ResultsFile, study: str, common_goals: bool = True) -> dict:
+def summarise(
+    results: ResultsFile,
+    study: str,
+    common_goals: bool = True,
+    systems: Iterable[str] | None = None,
+    n_goals: int | None = None,
+) -> dict:
     """Per system and method: mean/std/median/p90 of the final errors, over the goals every method of
-    that system finished (so the methods are compared on the same goals)."""
+    that system finished (so the methods are compared on the same goals); ``systems`` / ``n_goals``
+    restrict it to a run's sizes when the results file also holds a larger study."""
     out: dict = {}
     rows = results.select(study=study)
+    if systems is not None:
+        rows = [r for r in rows if r["system"] in set(systems)]
+    if n_goals is not None:
+        rows = [r for r in rows if r["goal"] < n_goals]
     for name in sorted({r["system"] for r in rows}):
         sys_rows = [r for r in rows if r["system"] == name]
         methods = sorted({r["method"] for r in sys_rows})
@@ -244,9 +257,22 @@ def summarise(results: ResultsFile, study: str, common_goals: bool = True) -> di
     return out
 
 
-def sweep_table(results: ResultsFile, system: str = "planar_pushing") -> dict:
-    """{(H, r): mean final position error} plus the arg-min, from the sweep's episodes."""
-    rows = results.select(study="sweep", system=system)
+def sweep_table(
+    results: ResultsFile,
+    system: str = "planar_pushing",
+    n_goals: int | None = None,
+    radii: Iterable[float] | None = None,
+    horizons: Iterable[int] | None = None,
+) -> dict:
+    """{(H, r): mean final position error} plus the arg-min, from the sweep's episodes (restricted to
+    goals < n_goals and the given grid, when the results file holds more)."""
+    rows = [
+        r
+        for r in results.select(study="sweep", system=system)
+        if (n_goals is None or r["goal"] < n_goals)
+        and (radii is None or r["radius"] in set(radii))
+        and (horizons is None or r["H"] in set(horizons))
+    ]
     cells: dict[tuple[int, float], list[float]] = {}
     for r in rows:
         cells.setdefault((r["H"], r["radius"]), []).append(r["pos_err_m"])

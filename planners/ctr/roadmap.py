@@ -59,10 +59,13 @@ def yaw_quat(yaw: float) -> np.ndarray:
     return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
+CUBE_Z_GAP = 0.0  # the cube rests on the palm: a goal above it is unreachable (it fell 2 mm when 0.002)
+
+
 def cube_pose(yaw: float) -> np.ndarray:
     from dexray.assets.ctr_systems import CUBE_HALF
 
-    return np.concatenate([[0.0, 0.0, CUBE_HALF + 0.002], yaw_quat(yaw)])
+    return np.concatenate([[0.0, 0.0, CUBE_HALF + CUBE_Z_GAP], yaw_quat(yaw)])
 
 
 def vertex_id(k: int, d: int) -> str:

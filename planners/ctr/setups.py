@@ -14,7 +14,7 @@ ETR scaling        1                  1                     cube translation × 
                                                             (1 cm ≙ 0.1 rad)
 cost weights q     box x, y 10;       cyl x, y 10; yaw 3    cube pos 100; rot 10
                    yaw 1
-|u − q_a| ≤        0.05 m             0.2 rad               0.3 rad, u in joint range
+|u − q_a| ≤        0.05 m             0.2 rad               0.1 rad, u in joint range
 geometry           frozen             frozen                frozen
 MPC steps          40 (4 s)           40 (2 s)              30 (3 s)
 ends early within  1 mm, 5 mrad       1 mm, 5 mrad          2 mm, 10 mrad
@@ -160,7 +160,10 @@ def make_setup(name: str) -> SystemSetup:
             radius=0.1,
             weights=SocpWeights(q=wq, terminal=10.0, du=0.1),
             tr_scale_q=sq,
-            max_command=0.3,
+            # |u − q_a| ≤ 0.1 rad: with 0.3 the plans reached the same goals on the CQDC step but pushed
+            # the cube off on the second-order plant (roadmap edges run from fresh starts, within
+            # 10 mm / 30 mrad: 3 of 6 at 0.3, 8 of 12 at 0.1, 3 of 12 at 0.05)
+            max_command=0.1,
             joint_limits=True,
             n_steps=30,
             stop_pos=2e-3,

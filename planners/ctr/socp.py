@@ -41,10 +41,15 @@ those active at a time step are padded with an inert cone (λ̄ = (1, 0, 0), C =
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
+
+# OPTIMAL_INACCURATE is a status the callers handle (accepted like OPTIMAL; the trajopt's rollout check
+# rejects a bad step), so cvxpy's per-solve warning about it is noise in long runs
+warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
 
 KINDS = ("etr", "ctr", "rctr", "rctr_slack")
 
