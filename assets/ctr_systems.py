@@ -218,6 +218,28 @@ def _allegro_thumb() -> tuple[str, list[str]]:
 ALLEGRO_JOINTS = [f"{f}_j{k}" for f in ("index", "middle", "ring", "thumb") for k in range(4)]
 
 
+def _cube_on_palm_xml(model: str, bodies: str, pairs: str, palm_rgba: str | None = None) -> str:
+    """The Allegro scenes' common world: a palm box, the 6 cm cube on a free joint, and ``bodies`` (fingers
+    or fingertip spheres); collisions only through the explicit contact ``pairs``."""
+    px, py, pz = ALLEGRO_PALM
+    rgba = f' rgba="{palm_rgba}"' if palm_rgba else ""
+    return f"""
+<mujoco model="{model}">
+  <compiler angle="radian"/>
+  <option gravity="0 0 -10" timestep="0.002"/>
+  <worldbody>
+    <geom name="palm" type="box" pos="0 0 {-pz}" size="{px} {py} {pz}" contype="0" conaffinity="0"{rgba}/>
+    {bodies}
+    <body name="cube" pos="0 0 {CUBE_HALF}">
+      <freejoint name="cube"/>
+      <geom name="cube" type="box" size="{CUBE_HALF} {CUBE_HALF} {CUBE_HALF}" mass="0.5" contype="0"
+            conaffinity="0" rgba=".8 .2 .2 1"/>
+    </body>
+  </worldbody>
+  <contact>{pairs}</contact>
+</mujoco>"""
+
+
 def allegro_hand_xml(margin: float = 0.02, mu: float = 1.0, tip_only: bool = False) -> str:
     fingers, geoms = [], []
     for name, y in ALLEGRO_FINGER_Y.items():
@@ -230,23 +252,7 @@ def allegro_hand_xml(margin: float = 0.02, mu: float = 1.0, tip_only: bool = Fal
     if tip_only:
         geoms = [g for g in geoms if g.endswith("_tip")]
     pairs = "".join(_pair(g, "cube", margin, mu) for g in geoms) + _pair("palm", "cube", margin, mu)
-    px, py, pz = ALLEGRO_PALM
-    return f"""
-<mujoco model="ctr_allegro_cube">
-  <compiler angle="radian"/>
-  <option gravity="0 0 -10" timestep="0.002"/>
-  <worldbody>
-    <geom name="palm" type="box" pos="0 0 {-pz}" size="{px} {py} {pz}" contype="0" conaffinity="0"
-          rgba=".3 .3 .3 1"/>
-    {"".join(fingers)}
-    <body name="cube" pos="0 0 {CUBE_HALF}">
-      <freejoint name="cube"/>
-      <geom name="cube" type="box" size="{CUBE_HALF} {CUBE_HALF} {CUBE_HALF}" mass="0.5" contype="0"
-            conaffinity="0" rgba=".8 .2 .2 1"/>
-    </body>
-  </worldbody>
-  <contact>{pairs}</contact>
-</mujoco>"""
+    return _cube_on_palm_xml("ctr_allegro_cube", "".join(fingers), pairs, palm_rgba=".3 .3 .3 1")
 
 
 def allegro_hand(
@@ -299,22 +305,7 @@ def allegro_reduced_xml(margin: float = 0.02, mu: float = 1.0) -> str:
     </body>""")
     pairs = "".join(_pair(f"{f}_tip", "cube", margin, mu) for f in ALLEGRO_FINGERS)
     pairs += _pair("palm", "cube", margin, mu)
-    px, py, pz = ALLEGRO_PALM
-    return f"""
-<mujoco model="ctr_allegro_reduced">
-  <compiler angle="radian"/>
-  <option gravity="0 0 -10" timestep="0.002"/>
-  <worldbody>
-    <geom name="palm" type="box" pos="0 0 {-pz}" size="{px} {py} {pz}" contype="0" conaffinity="0"/>
-    {"".join(tips)}
-    <body name="cube" pos="0 0 {CUBE_HALF}">
-      <freejoint name="cube"/>
-      <geom name="cube" type="box" size="{CUBE_HALF} {CUBE_HALF} {CUBE_HALF}" mass="0.5" contype="0"
-            conaffinity="0" rgba=".8 .2 .2 1"/>
-    </body>
-  </worldbody>
-  <contact>{pairs}</contact>
-</mujoco>"""
+    return _cube_on_palm_xml("ctr_allegro_reduced", "".join(tips), pairs)
 
 
 def allegro_reduced(params: CqdcParams | None = None, margin: float = 0.02, mu: float = 1.0) -> CqdcSystem:
