@@ -174,11 +174,13 @@ def bench_tqc(
     quick: bool = True,
     solve_env_steps: int = 200_000,
     net: str = "seed",
+    solve_env: str | None = None,
+    solve_return: float = -200.0,
 ) -> dict:
     """TQC update throughput, dexray vs sb3-contrib configured identically, one thread each.
 
     Both learn from the same random-action replay of ``env_id``. Unless ``quick``, both also train
-    on the env until solved (deterministic evaluation on every target), to compare env steps.
+    on ``solve_env`` (default ``env_id``) until solved (see ``solve_criterion``), to compare env steps.
     """
     import gymnasium as gym
 
@@ -244,78 +246,138 @@ def bench_tqc(
         "quick": quick,
     }
     if not quick:
-        result |= _steps_to_solve(env_id, cfg, solve_env_steps)
+        result |= _steps_to_solve(solve_env or env_id, cfg, solve_env_steps, solve_return)
     return result
 
 
-def _steps_to_solve(env_id: str, cfg, budget: int, eval_every: int = 10_000) -> dict:
-    """Env steps until the deterministic policy holds every pendubot target (evaluate_accel ≤ 0.05 rad).
+def _mean_return(act, env_id: str, episodes: int = 10, seed: int = 10_000) -> float:
+    """Deterministic mean return of ``act(obs [B, d]) -> actions [B, a]`` over fixed-seed episodes."""
+    import gymnasium as gym
 
-    Both learners run the seed's regime, one update per env step: sb3 on one env, dexray with its
-    rollout workers on the local cluster. Evaluations happen every ``eval_every`` env steps in both.
+    env = gym.make(env_id)
+    total = 0.0
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        done = False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(act(obs[None])[0])
+            total += float(reward)
+            done = terminated or truncated
+    return total / episodes
+
+
+def solve_criterion(env_id: str, solve_return: float):
+    """``(judge(act) -> {"solved", "score", ...}, eval_every)`` for the train-to-solve comparison.
+
+    dexray/Pendubot-v0: every target held within ``solved_hold_error_rad`` on the nominal plant (the
+    issue's own bar; plain TQC, dexray's or sb3's, needs far more than 200k steps for it here).
+    Any other env: deterministic mean return over 10 fixed-seed episodes ≥ ``solve_return`` (Pendulum-v1:
+    −200, where random actions score about −1200).
+    """
+    if env_id == "dexray/Pendubot-v0":
+        from dexray.actors.envs.pendubot_dynamics import observation
+        from dexray.cluster.pendubot import PendubotTrainConfig, evaluate_accel
+
+        bar = PendubotTrainConfig().solved_hold_error_rad
+
+        class _Controller:
+            def __init__(self, act):
+                self.act = act
+
+            def reset(self, n):
+                pass
+
+            def __call__(self, x, target):
+                return self.act(observation(x, target))[:, 0]
+
+        def judge(act) -> dict:
+            r = evaluate_accel(_Controller(act))
+            return {**r, "solved": r["hold_error_rad"] <= bar, "score": -r["hold_error_rad"]}
+
+        return judge, 10_000
+
+    def judge(act) -> dict:
+        ret = _mean_return(act, env_id)
+        return {"mean_return": ret, "solved": ret >= solve_return, "score": ret}
+
+    return judge, 1_000
+
+
+def _steps_to_solve(env_id: str, cfg, budget: int, solve_return: float = -200.0) -> dict:
+    """Env steps until each learner's deterministic policy passes ``solve_criterion``, budget permitting.
+
+    Both run the seed's regime, one update per env step, and are judged at the same env-step marks: sb3
+    on one env, dexray with one rollout worker of one env on the local cluster (so its policy acts on
+    weights at most ``steps_per_sample`` steps old, a handicap sb3 does not have).
     """
     import gymnasium as gym
     import ray
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from dexray.actors.envs.pendubot_dynamics import observation
-    from dexray.cluster.errors import UserError
     from dexray.cluster.offpolicy import OffPolicyConfig, train_offpolicy
-    from dexray.cluster.pendubot import PendubotTrainConfig, bundle_from_weights, evaluate_accel
     from dexray.cluster.runtime import connect
+    from dexray.learners.bundle import PolicyBundle
 
-    if env_id != "dexray/Pendubot-v0":
-        raise UserError("the train-to-solve part is defined for dexray/Pendubot-v0 only; use --quick")
+    judge, eval_every = solve_criterion(env_id, solve_return)
+    space = gym.make(env_id).action_space
+    names = {"obs_names": [], "action_names": [f"a{i}" for i in range(space.shape[0])]}
 
-    def solved(result: dict) -> bool:
-        return result["hold_error_rad"] <= PendubotTrainConfig().solved_hold_error_rad
+    def ours_act(weights):
+        bundle = PolicyBundle.from_torch_actor(
+            weights, "tanh_gaussian", action_low=space.low, action_high=space.high, **names
+        )
+        return bundle.act
 
     connect()
-    pend = PendubotTrainConfig()
     train_cfg = OffPolicyConfig(
-        total_env_steps=budget, warmup_env_steps=cfg.batch_size, utd=1.0, eval_every_steps=eval_every, tqc=cfg
+        num_workers=1,
+        envs_per_worker=1,
+        steps_per_sample=25,
+        total_env_steps=budget,
+        warmup_env_steps=cfg.batch_size,
+        utd=1.0,
+        eval_every_steps=eval_every,
+        tqc=cfg,
     )
-    pend.train = train_cfg
+    ours_curve = []
+
+    def ours_eval(weights):
+        result = judge(ours_act(weights))
+        ours_curve.append(float(result["score"]))
+        return result
+
     start = time.perf_counter()
-    state, _ = train_offpolicy(
-        train_cfg,
-        env_id,
-        {},
-        evaluate=lambda w: {
-            **(r := evaluate_accel(bundle_from_weights(w, pend, "bench").controller())),
-            "solved": solved(r),
-        },
-    )
+    state, _ = train_offpolicy(train_cfg, env_id, {}, evaluate=ours_eval, stop_when_solved=True)
     ours_seconds = time.perf_counter() - start
-
-    class _Controller:
-        def __init__(self, model):
-            self.model = model
-
-        def reset(self, n):
-            pass
-
-        def __call__(self, x, target):
-            return self.model.predict(observation(x, target), deterministic=True)[0][:, 0]
 
     class _EvalUntilSolved(BaseCallback):
         solved_at = None
+        curve: list = []
 
         def _on_step(self) -> bool:
-            if self.num_timesteps % eval_every == 0 and solved(evaluate_accel(_Controller(self.model))):
+            if self.num_timesteps % eval_every:
+                return True
+            result = judge(lambda obs: self.model.predict(obs, deterministic=True)[0])
+            self.curve.append(float(result["score"]))
+            if result["solved"]:
                 self.solved_at = self.num_timesteps
                 return False
             return True
 
     model = _sb3_tqc(cfg, gym.make(env_id), learning_starts=cfg.batch_size)
     callback = _EvalUntilSolved()
+    callback.curve = []
     start = time.perf_counter()
     model.learn(total_timesteps=budget, callback=callback)
     ray.shutdown()
     return {
+        "solve_env": env_id,
         "solve_budget_env_steps": budget,
+        "solve_eval_every_env_steps": eval_every,
         "dexray_steps_to_solve": state.solved_at_env_steps,
         "sb3_steps_to_solve": callback.solved_at,
+        "dexray_eval_scores": ours_curve,
+        "sb3_eval_scores": callback.curve,
         "dexray_solve_wall_s": ours_seconds,
         "sb3_solve_wall_s": time.perf_counter() - start,
     }

@@ -98,6 +98,12 @@ def bench_tqc_cmd(
     ),
     net: str = typer.Option("seed", help="'seed' (actor 2x400, critics 3x512) or 'small' (2x256 both)."),
     solve_env_steps: int = typer.Option(200_000, help="Env-step budget of each train-to-solve run."),
+    solve_env: str = typer.Option(
+        None,
+        help="Env of the train-to-solve part (default: --env). 'pendubot' is solved by holding every target "
+        "within 0.05 rad; any other env (e.g. Pendulum-v1) by a mean deterministic return ≥ --solve-return.",
+    ),
+    solve_return: float = typer.Option(-200.0, help="Mean return that counts as solved (non-pendubot envs)."),
     json_out: Path = typer.Option(None, "--json", help="Write the result here as JSON."),
 ) -> None:
     """TQC updates/s against sb3-contrib's TQC configured identically, and env steps to solve."""
@@ -105,8 +111,16 @@ def bench_tqc_cmd(
 
     if net not in ("seed", "small"):
         raise UserError(f"--net must be 'seed' or 'small', not {net!r}")
-    env_id = "dexray/Pendubot-v0" if env == "pendubot" else env
-    write_result(bench_tqc(env_id, quick=quick, net=net, solve_env_steps=solve_env_steps), json_out)
+    ids = {"pendubot": "dexray/Pendubot-v0"}
+    result = bench_tqc(
+        ids.get(env, env),
+        quick=quick,
+        net=net,
+        solve_env_steps=solve_env_steps,
+        solve_env=ids.get(solve_env, solve_env),
+        solve_return=solve_return,
+    )
+    write_result(result, json_out)
 
 
 @bench_app.command("grasp")

@@ -78,6 +78,7 @@ def train_offpolicy(
     on_iteration: Callable[[TrainState, list], None] | None = None,
     teacher=None,
     bc_teacher=None,
+    stop_when_solved: bool = False,
 ) -> tuple[TrainState, dict]:
     """Train until ``total_env_steps`` (or ``max_seconds``); returns the driver state and final weights.
 
@@ -85,7 +86,8 @@ def train_offpolicy(
     ``on_checkpoint(env_steps, state)`` receives a full, resumable state dict;
     ``on_iteration(state, workers)`` sees the worker handles (tests use it to kill one);
     ``teacher(obs) -> env actions`` acts in ``teacher_fraction`` of the batches after warm-up;
-    ``bc_teacher`` is the learner's actor-regulariser teacher, needed when ``tqc.bc_weight > 0``.
+    ``bc_teacher`` is the learner's actor-regulariser teacher, needed when ``tqc.bc_weight > 0``;
+    ``stop_when_solved`` ends training at the first evaluation that says ``solved`` (benchmarks).
     """
     check_fits(
         [
@@ -207,6 +209,8 @@ def train_offpolicy(
             bar.advance(new_steps, ups=metrics.get("updates_per_s", 0.0), **shown)
         if on_iteration is not None:
             on_iteration(state, workers)
+        if stop_when_solved and state.solved_at_env_steps is not None:
+            break
         if time.monotonic() - last_checkpoint > cfg.checkpoint_every_s:
             checkpoint()
             last_checkpoint = time.monotonic()

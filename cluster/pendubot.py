@@ -48,6 +48,8 @@ class PendubotEnvConfig:
     # accel plant only, 0 = the seed's reward (see AccelReward): price link-1 error and action chatter
     theta1_weight: float = 0.0
     rate_weight: float = 0.0
+    # c1-torque only, 0 = off: a bonus for being still at the top (TorqueReward.still)
+    still_bonus: float = 0.0
 
     @property
     def env_id(self) -> str:
@@ -56,7 +58,7 @@ class PendubotEnvConfig:
         return PLANTS[self.plant]
 
     def env_kwargs(self) -> dict:
-        from dexray.actors.envs.pendubot import AccelReward, DomainRandomization
+        from dexray.actors.envs.pendubot import AccelReward, DomainRandomization, TorqueReward
 
         presets = {
             "rig": _rig_randomization(self.latency_steps),
@@ -69,6 +71,8 @@ class PendubotEnvConfig:
         if self.plant == "accel":
             kwargs["reward_form"] = self.reward_form
             kwargs["accel_reward"] = AccelReward(self.theta1_weight, self.rate_weight)
+        else:
+            kwargs["torque_reward"] = TorqueReward(still=self.still_bonus)
         return kwargs
 
 
@@ -95,9 +99,10 @@ class PendubotTrainConfig:
     train: OffPolicyConfig = field(default_factory=_default_train)
     eval_seconds: float = 10.0
     solved_hold_error_rad: float = 0.05  # every target held this well over the last 3 s of evaluation
-    # the energy+LQR teacher (accel plant): LQR state weights, and for train.tqc.bc_weight the cost-to-go
-    # below which its balancing action is a BC target (None: its own LQR hand-over threshold)
-    teacher_q: list[float] = field(default_factory=lambda: [10.0, 10.0, 1.0, 1.0])
+    # the energy+LQR teacher: LQR state weights (None: the plant baseline's own, diag(10, 10, 1, 1) on the
+    # accel plant, diag(1.92, 1.92, 0.3, 0.3) on C.1), and for train.tqc.bc_weight the cost-to-go below
+    # which its balancing action is a BC target (None: its own LQR hand-over threshold)
+    teacher_q: list[float] | None = None
     teacher_bc_gate: float | None = None
 
 
@@ -117,28 +122,29 @@ class ObservationTeacher:
         return self.controller(x, obs[:, 6])[:, None]
 
 
-def _accel_teacher(q):
-    from dexray.planners.pendubot_control import EnergyLQRAccel
+def _baseline(plant: str, q=None):
+    """The plant's energy-swing-up + LQR baseline at the policy's 100 Hz, with LQR weights ``q`` if given."""
+    from dexray.planners.pendubot_control import EnergyLQRAccel, EnergyLQRTorque
 
-    if len(q) != 4:
-        raise UserError(f"teacher_q needs 4 state weights (θ1, θ2, θ̇1, θ̇2), not {list(q)}")
-    return EnergyLQRAccel(Q=np.diag(np.asarray(q, dtype=float)))
+    kwargs = {}
+    if q is not None:
+        if len(q) != 4:
+            raise UserError(f"teacher_q needs 4 state weights (θ1, θ2, θ̇1, θ̇2), not {list(q)}")
+        kwargs["Q"] = np.diag(np.asarray(q, dtype=float))
+    return EnergyLQRAccel(**kwargs) if plant == "accel" else EnergyLQRTorque(dt=0.01, **kwargs)
 
 
-def teacher_for(plant: str, q=(10.0, 10.0, 1.0, 1.0)) -> ObservationTeacher:
-    """The energy-swing-up + LQR baseline of the plant, acting on observations (``q``: accel LQR weights)."""
-    from dexray.planners.pendubot_control import EnergyLQRTorque
-
-    return ObservationTeacher(_accel_teacher(q) if plant == "accel" else EnergyLQRTorque(dt=0.01))
+def teacher_for(plant: str, q=None) -> ObservationTeacher:
+    """The plant's baseline acting on observations (a behaviour policy for ``train.teacher_fraction``)."""
+    return ObservationTeacher(_baseline(plant, q))
 
 
 def bc_teacher_for(cfg: PendubotTrainConfig):
     """The LQR balancing law the TQC actor is regularised towards (``train.tqc.bc_weight > 0``)."""
     from dexray.cluster.pendubot_teacher import LQRTeacher
 
-    if cfg.env.plant != "accel":
-        raise UserError("train.tqc.bc_weight has an LQR teacher for the accel plant only")
-    return LQRTeacher(_accel_teacher(cfg.teacher_q), TARGETS, cfg.teacher_bc_gate)
+    targets = TARGETS if cfg.env.plant == "accel" else (0.0,)
+    return LQRTeacher(_baseline(cfg.env.plant, cfg.teacher_q), targets, cfg.teacher_bc_gate)
 
 
 def bundle_from_weights(

@@ -4,8 +4,9 @@ Why: on the acceleration plant every θ1 with link 2 upright and still is an equ
 reward barely pays for link-1 accuracy, so TQC settles at a biased one (θ1 − τ ≈ 0.1–0.2 rad) with u ≈ 0.
 The LQR has no such bias. Pulling the actor towards u = −K e only where the LQR itself would balance
 (cost-to-go eᵀSe below the baseline's hand-over threshold) fixes the hold and leaves the learned swing-up
-and recovery to the critic. The law runs in torch on replay observations, so it costs the learner a few
-small tensor operations per update.
+and recovery to the critic. The same holds on the C.1 torque plant (target 0, its own LQR), where plain
+TQC learned a swing-up but then only wobbled about the top. The law runs in torch on replay observations,
+so it costs the learner a few small tensor operations per update.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ def _wrap(a: torch.Tensor) -> torch.Tensor:
 class LQRTeacher:
     """``teacher(obs [B, 7]) -> (a_T [B, 1] in [-1, 1], gate [B])`` for the pendubot's 7-D observation.
 
-    ``controller`` is an :class:`~dexray.planners.pendubot_control.EnergyLQRAccel`; its discrete LQR
+    ``controller`` is an ``EnergyLQRAccel`` or ``EnergyLQRTorque`` (planners/pendubot_control.py); its LQR
     (K, S) for each target gives a_T = clip(−K e, ±u_max) / u_max with e = x − x*(τ), and the gate is
     eᵀSe < ``gate_cost`` (default: the controller's own hand-over threshold ``rho_in``). Observations whose
     τ is not one of ``targets`` use the nearest one.

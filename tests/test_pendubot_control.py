@@ -1,6 +1,7 @@
 """Energy + LQR baselines swing up and hold in the analytic sims (acceleration plant: all three targets)."""
 
 import numpy as np
+import pytest
 
 from dexray.actors.envs.pendubot import PendubotVecEnv
 from dexray.actors.envs.pendubot_dynamics import TorqueParams, target_state, torque_derivative
@@ -59,17 +60,20 @@ def test_torque_baseline_lqr_stabilises_upright():
     assert c.balancing.tolist() == [True, False] and np.abs(u).max() <= 6.0
 
 
-def test_lqr_bc_teacher_is_the_baselines_balancing_law_inside_its_region():
+@pytest.mark.parametrize("plant", ["accel", "c1-torque"])
+def test_lqr_bc_teacher_is_the_baselines_balancing_law_inside_its_region(plant):
     """The TQC regulariser's teacher (torch, on observations) equals the baseline's LQR where it balances."""
     import torch
 
     from dexray.actors.envs.pendubot_dynamics import observation
-    from dexray.cluster.pendubot_teacher import LQRTeacher
+    from dexray.cluster.pendubot import PendubotTrainConfig, bc_teacher_for
 
-    ctrl = EnergyLQRAccel()
-    teacher = LQRTeacher(ctrl)
+    cfg = PendubotTrainConfig()
+    cfg.env.plant = plant
+    teacher = bc_teacher_for(cfg)
+    ctrl, targets = (EnergyLQRAccel(), TARGETS) if plant == "accel" else (EnergyLQRTorque(dt=0.01), [0.0])
     rng = np.random.default_rng(0)
-    tau = np.repeat(TARGETS, 200)
+    tau = np.repeat(targets, 600 // len(targets))
     x = np.stack([tau, -tau, 0 * tau, 0 * tau], 1) + rng.normal(0, [0.05, 0.05, 0.3, 0.3], (600, 4))
     x[::2] = np.stack([np.pi + 0 * tau[::2], 0 * tau[::2], 0 * tau[::2], 0 * tau[::2]], 1)  # hanging
     action, gate = teacher(torch.tensor(observation(x, tau), dtype=torch.float32))
@@ -79,7 +83,19 @@ def test_lqr_bc_teacher_is_the_baselines_balancing_law_inside_its_region():
         K, S = ctrl.lqr(tau[i])
         u_lqr[i], cost[i] = -(K @ e[i])[0], e[i] @ S @ e[i]
     inside = cost < ctrl.gains.rho_in
-    assert inside[1::2].mean() > 0.9 and not inside[::2].any()
+    assert inside[1::2].mean() > 0.8 and not inside[::2].any()  # both sides of the gate are sampled
     assert np.array_equal(gate.numpy() > 0, inside)
-    expected = np.clip(u_lqr, -100, 100) / 100
+    expected = np.clip(u_lqr, -ctrl.u_max, ctrl.u_max) / ctrl.u_max
     assert np.allclose(action[:, 0].numpy()[inside], expected[inside], atol=1e-4)
+
+
+def test_lqr_bc_teacher_takes_the_configured_weights_and_gate():
+    """``teacher_q`` and ``teacher_bc_gate`` reach the torque plant's teacher (once accel only)."""
+    from dexray.cluster.pendubot import PendubotTrainConfig, bc_teacher_for
+
+    cfg = PendubotTrainConfig(teacher_q=[10.0, 10.0, 1.0, 1.0], teacher_bc_gate=8.0)
+    cfg.env.plant = "c1-torque"
+    teacher = bc_teacher_for(cfg)
+    K, _ = EnergyLQRTorque(dt=0.01, Q=np.diag([10.0, 10.0, 1.0, 1.0])).lqr(0.0)
+    assert np.allclose(teacher.K.numpy()[0], K[0], rtol=1e-5) and teacher.gate_cost == 8.0
+    assert teacher.u_max == 6.0 and teacher.targets.tolist() == [0.0]

@@ -16,6 +16,7 @@ from dexray.actors.envs.pendubot import (
     PendubotTorqueEnv,
     PendubotTorqueVecEnv,
     PendubotVecEnv,
+    TorqueReward,
 )
 from dexray.actors.envs.pendubot_dynamics import (
     AccelParams,
@@ -166,6 +167,20 @@ def test_accel_reward_terms_price_link1_error_and_chatter():
     u, u_prev = np.array([100.0]), np.array([-100.0])
     ratio = sharp.task.reward(eq, eq, u, u_prev, target) / seed.task.reward(eq, eq, u, u_prev, target)
     assert ratio[0] == pytest.approx(np.exp(-0.6))
+
+
+def test_torque_still_bonus_pays_for_balancing_not_for_wobbling_at_the_top():
+    """TorqueReward.still: +still inside the battery's v2 success region only (both earn the height bonus)."""
+    plain, still = PendubotTorqueEnv(), PendubotTorqueEnv(torque_reward=TorqueReward(still=2.0))
+    upright = np.zeros((1, 4))
+    wobble = np.array([[0.4, -0.4, 0.0, 2.0]])  # tip still above 0.9 (l1 + l2), link 1 off and moving
+    edge = np.array([[0.34, -0.34, 0.99, -0.99]])  # just inside (0.35, 0.35, 1, 1)
+    zero = np.zeros(1)
+    for x, extra in ((upright, 2.0), (wobble, 0.0), (edge, 2.0)):
+        r0 = plain.task.reward(x, x, zero, zero, zero)[0]
+        r1 = still.task.reward(x, x, zero, zero, zero)[0]
+        assert r1 - r0 == pytest.approx(extra), x
+    assert plain.task.at_goal(wobble, zero, 0.1)[0]  # the height test alone cannot tell the two apart
 
 
 def test_set_target_online():

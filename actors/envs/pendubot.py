@@ -38,6 +38,7 @@ from dexray.actors.envs.pendubot_dynamics import (
     torque_rk4,
     wrap_angle,
 )
+from dexray.actors.envs.pendubot_leaderboard import EPS_V2, within_upright
 from dexray.actors.envs.vector import episode_info, scatter
 from dexray.assets.pendubot import PendubotBody, build_model
 from dexray.cluster.errors import UserError
@@ -147,11 +148,16 @@ class TorqueReward:
     tau_cost, energy and velocity_cost, each per step divided by its norm and scaled by N = 1000 steps per
     episode and π/5 (the slope of the score's tanh over its 5 terms), so ``cost=1`` weighs them as the score
     does at small values. The default 0.1 lets swing-up be discovered first.
+
+    ``still`` adds a bonus inside the robustness battery's v2 success region (both angles within 0.35 rad
+    of upright, both rates within 1 rad/s): the height bonus alone pays as much for wobbling about the
+    top as for balancing there, and the battery scores only the final state.
     """
 
     bonus: float = 1.0
     cost: float = 0.1
     smooth: float = 0.05
+    still: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -254,6 +260,8 @@ class _TorqueTask:
             + (x[:, 2:] ** 2).sum(1) * dt / 400.0
         )
         r = 0.5 * (1.0 + h) + w.bonus * (h > 0.9) - w.cost * (np.pi / 5) * n * costs
+        if w.still:
+            r = r + w.still * within_upright(x, EPS_V2)
         return r - w.smooth * ((u - u_prev) / self.u_max) ** 2
 
     def terminated(self, x):

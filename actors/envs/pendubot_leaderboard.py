@@ -111,7 +111,8 @@ class SimResult:
     hit_v1: np.ndarray  # [n] some state within EPS_V1 of the upright
 
 
-def _within(x: np.ndarray, eps: np.ndarray) -> np.ndarray:
+def within_upright(x: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """States [..., 4] within ``eps`` of the upright (angles wrapped): the battery's success tests."""
     e = np.concatenate([wrap_angle(x[..., :2]), x[..., 2:]], axis=-1)
     return np.all(np.abs(e) < eps, axis=-1)
 
@@ -138,7 +139,7 @@ def simulate(
     ring = np.repeat(x[None], depth, axis=0)  # ring[k % depth] = x_k, pre-filled with x0
     rows = np.arange(n)
     u_last = np.zeros((n, 2))
-    hit_v1 = _within(x, EPS_V1)
+    hit_v1 = within_upright(x, EPS_V1)
     X = np.empty((n, steps + 1, 4)) if record else None
     U = np.empty((n, steps, 2)) if record else None
     U_con = np.empty((n, steps)) if record else None
@@ -157,7 +158,7 @@ def simulate(
         x = torque_rk4(x, u[:, 0], dt, p, 1, u[:, 1])
         u_last = u
         ring[(k + 1) % depth] = x
-        hit_v1 |= _within(x, EPS_V1)
+        hit_v1 |= within_upright(x, EPS_V1)
         if record:
             X[:, k + 1], U[:, k], U_con[:, k] = x, u, u_con
     return SimResult(np.arange(steps) * dt, X, U, U_con, x, hit_v1)
@@ -379,7 +380,7 @@ def robustness(
     t0 = time.perf_counter()
     res = simulate(controller, len(labels), bparams, dist, rng, record=False)
     elapsed = time.perf_counter() - t0
-    succ = {"v2": _within(res.x_final, EPS_V2), "v1": res.hit_v1}
+    succ = {"v2": within_upright(res.x_final, EPS_V2), "v1": res.hit_v1}
     tests = {}
     for rule, s in succ.items():
         per = {}
