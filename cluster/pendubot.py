@@ -104,6 +104,7 @@ class PendubotTrainConfig:
     # which its balancing action is a BC target (None: its own LQR hand-over threshold)
     teacher_q: list[float] | None = None
     teacher_bc_gate: float | None = None
+    teacher_bc_swingup: bool = False  # outside the gate, regularise towards the baseline's swing-up law too
 
 
 class ObservationTeacher:
@@ -144,7 +145,8 @@ def bc_teacher_for(cfg: PendubotTrainConfig):
     from dexray.cluster.pendubot_teacher import LQRTeacher
 
     targets = TARGETS if cfg.env.plant == "accel" else (0.0,)
-    return LQRTeacher(_baseline(cfg.env.plant, cfg.teacher_q), targets, cfg.teacher_bc_gate)
+    baseline = _baseline(cfg.env.plant, cfg.teacher_q)
+    return LQRTeacher(baseline, targets, cfg.teacher_bc_gate, swing_up=cfg.teacher_bc_swingup)
 
 
 def bundle_from_weights(

@@ -30,9 +30,14 @@ class LQRTeacher:
     (K, S) for each target gives a_T = clip(−K e, ±u_max) / u_max with e = x − x*(τ), and the gate is
     eᵀSe < ``gate_cost`` (default: the controller's own hand-over threshold ``rho_in``). Observations whose
     τ is not one of ``targets`` use the nearest one.
+
+    With ``swing_up``, states outside the gate get the controller's own swing-up law as their target
+    (gate 1 everywhere): the whole baseline, less its hysteresis, becomes the regulariser. Why: on the C.1
+    torque plant TQC swung link 2 round and round and rarely reached the LQR's region at all.
     """
 
-    def __init__(self, controller, targets=TARGETS, gate_cost: float | None = None):
+    def __init__(self, controller, targets=TARGETS, gate_cost: float | None = None, swing_up: bool = False):
+        self.controller, self.swing_up = controller, swing_up
         self.targets = torch.tensor(targets, dtype=torch.float32)
         ks, ss = zip(*(controller.lqr(t) for t in targets), strict=True)
         self.K = torch.tensor(np.stack([k[0] for k in ks]), dtype=torch.float32)  # [T, 4]
@@ -53,5 +58,13 @@ class LQRTeacher:
         e, idx = self.error(obs)
         u = -(self.K[idx] * e).sum(1)
         cost = torch.einsum("bi,bij,bj->b", e, self.S[idx], e)
+        inside = cost < self.gate_cost
+        if self.swing_up:
+            e_np = e.double().numpy()
+            th = torch.stack([torch.atan2(obs[:, 0], obs[:, 1]), torch.atan2(obs[:, 2], obs[:, 3])], 1)
+            x = np.concatenate([th.double().numpy(), obs[:, 4:6].double().numpy()], axis=1)
+            u_swing = torch.as_tensor(np.nan_to_num(self.controller.swing_up(x, e_np)), dtype=u.dtype)
+            u = torch.where(inside, u, u_swing)
+            inside = torch.ones_like(inside)
         action = (u / self.u_max).clamp(-1.0, 1.0)[:, None]
-        return action, (cost < self.gate_cost).to(obs.dtype)
+        return action, inside.to(obs.dtype)

@@ -123,7 +123,7 @@ class _EnergyLQR:
         g = self.gains
         self.balancing = np.where(self.balancing, cost < g.rho_out, cost < g.rho_in)
         u_lqr = self._u_eq(target) - np.einsum("ni,ni->n", K, e)
-        u_swing = self._swing_up(x, e)
+        u_swing = self.swing_up(x, e)
         u = np.clip(np.nan_to_num(np.where(self.balancing, u_lqr, u_swing)), -self.u_max, self.u_max)
         if self.slew is not None:
             step = self.slew * self.dt
@@ -174,7 +174,8 @@ class EnergyLQRAccel(_EnergyLQR):
         phi, dphi = x[:, 0] + x[:, 1], x[:, 2] + x[:, 3]
         return (0.5 * J * dphi**2 + mgr * (np.cos(phi) - 1.0)) / (2 * mgr)
 
-    def _swing_up(self, x, e):
+    def swing_up(self, x, e):
+        """The swing-up law alone (stateless; the hand-over to LQR is ``__call__``'s)."""
         return self._pump_accel(x, e, self.energy(x))
 
 
@@ -211,7 +212,8 @@ class EnergyLQRTorque(_EnergyLQR):
         phi, dphi = x[:, 0] + x[:, 1], x[:, 2] + x[:, 3]
         return (0.5 * p.I2 * dphi**2 + mgr * (np.cos(phi) - 1.0)) / (2 * mgr)
 
-    def _swing_up(self, x, e):
+    def swing_up(self, x, e):
+        """The swing-up law alone (stateless; the hand-over to LQR is ``__call__``'s)."""
         v = self._pump_accel(x, e, self.energy(x))
         m11, m12, m22, h1, h2 = torque_terms(x, self.params)
         # collocated PFL: the torque that makes θ̈1 = v given the passive joint's row of M q̈ = τ + h

@@ -99,3 +99,28 @@ def test_lqr_bc_teacher_takes_the_configured_weights_and_gate():
     K, _ = EnergyLQRTorque(dt=0.01, Q=np.diag([10.0, 10.0, 1.0, 1.0])).lqr(0.0)
     assert np.allclose(teacher.K.numpy()[0], K[0], rtol=1e-5) and teacher.gate_cost == 8.0
     assert teacher.u_max == 6.0 and teacher.targets.tolist() == [0.0]
+
+
+@pytest.mark.parametrize("plant", ["accel", "c1-torque"])
+def test_lqr_bc_teacher_with_swing_up_targets_the_whole_baseline(plant):
+    """``teacher_bc_swingup``: outside the LQR's gate the target is the baseline's swing-up law, gate 1."""
+    import torch
+
+    from dexray.actors.envs.pendubot_dynamics import observation
+    from dexray.cluster.pendubot import PendubotTrainConfig, bc_teacher_for
+
+    cfg = PendubotTrainConfig(teacher_bc_swingup=True)
+    cfg.env.plant = plant
+    ctrl = EnergyLQRAccel() if plant == "accel" else EnergyLQRTorque(dt=0.01)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-np.pi, np.pi, (500, 4)) * [1.0, 1.0, 2.0, 2.0]
+    x[:100] = rng.normal(0.0, [0.02, 0.02, 0.1, 0.1], (100, 4))  # near the upright: inside the gate
+    tau = np.zeros(500)
+    action, gate = bc_teacher_for(cfg)(torch.tensor(observation(x, tau), dtype=torch.float32))
+    e = state_error(x, tau)
+    K, S = ctrl.lqr(0.0)
+    inside = np.einsum("ni,ij,nj->n", e, S, e) < ctrl.gains.rho_in
+    expected = np.where(inside, -(e @ K[0]), ctrl.swing_up(x, e))
+    expected = np.clip(expected, -ctrl.u_max, ctrl.u_max) / ctrl.u_max
+    assert inside[:100].all() and not inside[100:].all() and (gate.numpy() == 1.0).all()
+    assert np.allclose(action[:, 0].numpy(), expected, atol=1e-4)
