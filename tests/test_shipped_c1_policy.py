@@ -1,0 +1,53 @@
+"""The shipped C.1 policy (TQC on dexray/PendubotTorque-v0): it loads and scores on the RealAIGym leaderboard
+what assets/policies/README.md says it scores.
+
+The leaderboard simulation and the robustness battery are deterministic for a given seed, so the bounds
+below are the measured scores less a margin for floating-point drift in a chaotic swing-up.
+"""
+
+from pathlib import Path
+
+import numpy as np
+
+from dexray.actors.envs import pendubot_leaderboard as lb
+from dexray.learners.bundle import PolicyBundle
+
+SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "pendubot_c1_tqc.npz"
+
+
+def _controller():
+    return PolicyBundle.load(SHIPPED).controller()
+
+
+def test_layout_and_provenance():
+    bundle = PolicyBundle.load(SHIPPED)
+    assert bundle.meta["plant"] == "c1-torque" and bundle.meta["algorithm"] == "tqc"
+    assert bundle.meta["env_id"] == "dexray/PendubotTorque-v0" and bundle.meta["control_hz"] == 100
+    assert list(bundle.action_low) == [-6.0] and list(bundle.action_high) == [6.0]
+    assert bundle.meta["command"].startswith("dexray pendubot train")
+
+
+def test_swings_up_on_the_leaderboard_simulation():
+    """Scored at the leaderboard's 500 Hz with the policy's output held for 5 calls (its 100 Hz)."""
+    result = lb.evaluate_controller(_controller())
+    assert result["control_hz"] == 100.0
+    assert result["success"] and result["swingup_time"] < 1.5  # measured: 0.77 s
+    assert result["max_tau"] <= 6.0 + 1e-9
+    # measured: sim v1 0.857, v2 0.397 (the energy+LQR baseline: 0.851 / 0.402)
+    assert result["score_v1"] > 0.83 and result["score_v2"] > 0.37
+
+
+def test_full_robustness_battery():
+    """The published battery (722 runs, seed 0; about 10 s), as the leaderboard table scores it."""
+    rob = lb.robustness(lb.HeldController(_controller(), 5))
+    # measured: v2 0.808 (seeds 1, 2: 0.817, 0.787), v1 0.921; published: AR-EAPO 0.913, evolsac 0.786,
+    # History-SAC 0.770; dexray's 500 Hz energy+LQR baseline 0.866
+    assert rob["mode"] == "full" and rob["runs"] == 722
+    assert rob["score_v2"] > 0.786 and rob["score_v1"] > 0.9
+    assert rob["tests_v2"]["torque_noise"] == 1.0 and rob["tests_v2"]["torque_response"] == 1.0
+
+
+def test_actions_are_bounded_and_finite():
+    x = np.random.default_rng(0).uniform([-np.pi, -np.pi, -20, -40], [np.pi, np.pi, 20, 40], (500, 4))
+    u = _controller()(x, np.zeros(500))
+    assert np.all(np.abs(u) <= 6.0) and np.isfinite(u).all()
