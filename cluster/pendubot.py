@@ -42,7 +42,8 @@ class PendubotEnvConfig:
     plant: str = "accel"  # "accel" (the seed's rig: u = θ̈1) or "c1-torque" (double_pendulum design C.1)
     backend: str = "analytic"  # "analytic" (RK4 ODE, as the seed trained) or "mujoco"
     reward_form: str = "corrected"  # "corrected" (the digest's) or "printed" (eq. 7 as printed)
-    # domain randomisation: "rig" (link 2, friction, latency, noise), "leaderboard" or "none"
+    # domain randomisation: "rig" (link 2, friction, latency, noise), "leaderboard", "leaderboard-wide"
+    # (0–4 steps of latency, velocity noise σ 0.25) or "none"
     randomize: str = "rig"
     latency_steps: tuple[int, int] = (0, 2)  # "rig": unobserved action delay, in 10 ms control steps
     # accel plant only, 0 = the seed's reward (see AccelReward): price link-1 error and action chatter
@@ -63,6 +64,7 @@ class PendubotEnvConfig:
         presets = {
             "rig": _rig_randomization(self.latency_steps),
             "leaderboard": DomainRandomization.leaderboard(),
+            "leaderboard-wide": DomainRandomization.leaderboard_wide(),
             "none": None,
         }
         if self.randomize not in presets:

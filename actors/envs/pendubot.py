@@ -93,6 +93,11 @@ class DomainRandomization:
         )
 
     @classmethod
+    def leaderboard_wide(cls) -> DomainRandomization:
+        """``leaderboard`` with the battery's harder ends in range: ≤ 40 ms latency, more velocity noise."""
+        return replace(cls.leaderboard(), latency_steps=(0, 4), obs_noise=(0.0, 0.0, 0.25, 0.25))
+
+    @classmethod
     def coerce(cls, value) -> DomainRandomization:
         """Accept an instance, None, or a dict (as from YAML config); unknown keys are user errors."""
         if value is None:
