@@ -30,6 +30,9 @@ class PPOConfig:
     mini_batches: int = 4
     max_grad_norm: float = 1.0
     init_std: float = 1.0
+    # the first updates fit only the value function, the actor frozen: a policy initialised from
+    # demonstrations is otherwise pushed around by the advantages of an untrained critic
+    critic_warmup_updates: int = 0
 
 
 def gae(rewards, values, next_values, terminated, done, gamma: float, lam: float):
@@ -101,7 +104,8 @@ class PPO:
                         .sum(-1)
                         .mean()
                     )
-                if cfg.schedule == "adaptive":
+                warming = self.updates < cfg.critic_warmup_updates
+                if cfg.schedule == "adaptive" and not warming:
                     if kl > 2 * cfg.desired_kl:
                         self.lr = max(1e-5, self.lr / 1.5)
                     elif 0 < kl < cfg.desired_kl / 2:
@@ -121,7 +125,9 @@ class PPO:
                 else:
                     value_loss = (value - ret[idx]).pow(2).mean()
                 loss = surrogate + cfg.value_loss_coef * value_loss - cfg.entropy_coef * entropy
-                if aux_loss is not None:
+                if warming:  # the critic alone (a separate network: no gradient reaches the actor)
+                    loss = cfg.value_loss_coef * value_loss
+                elif aux_loss is not None:
                     aux = aux_loss(self.policy)
                     loss = loss + aux
                     stats["aux_loss"] = stats.get("aux_loss", 0.0) + float(aux.detach())

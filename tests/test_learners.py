@@ -155,3 +155,40 @@ def test_bc_weight_without_a_teacher_fails_loudly():
     batch = {"obs": obs, "actions": torch.zeros(4, 1), "rewards": torch.zeros(4), "next_obs": obs}
     with pytest.raises(RuntimeError, match="set_bc_teacher"):
         tqc.update(batch | {"terminated": torch.zeros(4)})
+
+
+def test_ppo_critic_warmup_fits_the_value_and_leaves_the_actor_alone():
+    """``critic_warmup_updates``: those first updates change only the critic; later ones the actor too."""
+    from types import SimpleNamespace
+
+    from dexray.learners.ppo import PPO, PPOConfig
+
+    rng = np.random.default_rng(0)
+    T, N, d = 32, 8, 3
+    obs = rng.normal(size=(T, N, d)).astype(np.float32)
+    ppo = PPO(d, 1, PPOConfig(hidden=[32], critic_warmup_updates=2, epochs=4), seed=0)
+    with torch.no_grad():
+        flat = torch.as_tensor(obs.reshape(-1, d))
+        dist = ppo.policy.distribution(flat)
+        actions = dist.sample()
+        extras = {
+            "log_prob": dist.log_prob(actions).sum(-1).numpy().reshape(T, N),
+            "value": ppo.policy.value(flat).numpy().reshape(T, N),
+        }
+    extras["next_value"] = extras["value"]
+    batch = SimpleNamespace(
+        obs=obs,
+        actions=actions.numpy().reshape(T, N, 1),
+        rewards=obs[..., 0] + 1.0,  # a learnable value target
+        terminated=np.zeros((T, N), bool),
+        truncated=np.zeros((T, N), bool),
+        extras=extras,
+    )
+    actor = [p.detach().clone() for p in [*ppo.policy.actor.parameters(), ppo.policy.log_std]]
+    critic = [p.detach().clone() for p in ppo.policy.critic.parameters()]
+    losses = [ppo.update(batch)["value_loss"] for _ in range(2)]
+    assert all(torch.equal(a, b) for a, b in zip(actor, [*ppo.policy.actor.parameters(), ppo.policy.log_std]))
+    assert not all(torch.equal(a, b) for a, b in zip(critic, ppo.policy.critic.parameters()))
+    assert losses[1] < losses[0]
+    ppo.update(batch)  # warm-up over: the actor learns as well
+    assert not all(torch.equal(a, b) for a, b in zip(actor, ppo.policy.actor.parameters()))
