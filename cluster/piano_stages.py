@@ -401,8 +401,20 @@ def evaluate_run(
             "where": "simulation",
         }
         results["rasters"]["sim"] = sim["pressed"]
+    cache = EvalCache(cfg, run, n)
+    todo = {}
+    for name, make in factories.items():
+        hit = cache.get(name)
+        if hit is None:
+            todo[name] = make
+            continue
+        results["methods"][name], results["rasters"][name] = hit
+        if bar is not None:
+            bar.advance(n, method=name, f1=hit[0]["f1"])
+    if not todo:
+        return results
     with _rig(cfg, run, "eval") as rig:
-        for name, make in factories.items():
+        for name, make in todo.items():
             rows = []
             for e in range(n):
                 ep = rig.run_episode(song, make(), seed=20_000 + e)
@@ -414,4 +426,68 @@ def evaluate_run(
             mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
             mean["f1_std"] = float(np.std([r["f1"] for r in rows]))
             results["methods"][name] = {**mean, "episodes": n, "where": "rig"}
+            cache.put(name, results["methods"][name], results["rasters"][name])
     return results
+
+
+WALL_CLOCK_KEYS = ("midi_timeout_s", "target_timeout_s", "watchdog_s", "step_timeout_s")
+
+
+def _without_wall_clock(d):
+    """The config without the rig's wall-time watchdogs: they stop a stalled rig but do not change what a
+    completed episode scores, so a run whose timeouts were raised on a loaded machine keeps its cache."""
+    if isinstance(d, dict):
+        return {k: _without_wall_clock(v) for k, v in d.items() if k not in WALL_CLOCK_KEYS}
+    return d
+
+
+class EvalCache:
+    """``<run>/eval/cache/<method>.npz``: one method's evaluation, reused while its artifact file (mtime and
+    size), the episode count and the rig / residual config are unchanged, so ``dexray piano eval`` over all
+    songs does not replay methods already scored after their stage finished (the rig episodes are seeded)."""
+
+    def __init__(self, cfg: PianoConfig, run, episodes: int):
+        from dexray.cluster.config import config_to_dict
+
+        self.dir = Path(run.path) / "eval" / "cache"
+        self.run = Path(run.path)
+        self.base = {
+            "episodes": episodes,
+            "rig": _without_wall_clock(config_to_dict(cfg.rig)),
+            "residual": config_to_dict(cfg.resrl.residual),
+        }
+
+    def artifact(self, method: str) -> Path:
+        if method == "pi_sim_open_loop":
+            return self.run / "stage0" / "trajectory_sim.npz"
+        if method in ("pi_sim_closed_loop", "hybrid"):
+            return self.run / "stage0" / "policy_best.pt"
+        if method == "refined":
+            return self.run / "stage1" / "trajectory_refined.npz"
+        return self.run / "stage2" / method / "residual.npz"
+
+    def key(self, method: str) -> str:
+        import hashlib
+
+        st = self.artifact(method).stat()
+        blob = {**self.base, "method": method, "mtime_ns": st.st_mtime_ns, "size": st.st_size}
+        return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
+
+    def get(self, method: str) -> tuple[dict, np.ndarray] | None:
+        p = self.dir / f"{method}.npz"
+        if not p.is_file():
+            return None
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                if str(z["key"]) != self.key(method):
+                    return None
+                return json.loads(str(z["metrics"])), z["raster"]
+        except (OSError, ValueError, KeyError):
+            return None
+
+    def put(self, method: str, metrics: dict, raster: np.ndarray) -> None:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        save_trajectory(
+            self.dir / f"{method}.npz",
+            {"key": self.key(method), "metrics": json.dumps(metrics), "raster": np.asarray(raster, bool)},
+        )

@@ -52,3 +52,38 @@ def test_raster_colours():
     assert img.shape == (2, 3, 3)
     assert tuple(img[1, 0]) == COLOURS["correct"] and tuple(img[0, 1]) == COLOURS["wrong"]
     assert tuple(img[1, 2]) == COLOURS["missed"] and tuple(img[0, 0]) == (1.0, 1.0, 1.0)
+
+
+def test_eval_cache_reuses_only_an_unchanged_artifact(tmp_path):
+    import os
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from dexray.cluster.piano import PianoConfig
+    from dexray.cluster.piano_stages import EvalCache
+
+    run = SimpleNamespace(path=tmp_path)
+    art = tmp_path / "stage2" / "handelbot" / "residual.npz"
+    art.parent.mkdir(parents=True)
+    art.write_bytes(b"weights v1")
+    cfg = PianoConfig()
+    cache = EvalCache(cfg, run, episodes=5)
+    assert cache.get("handelbot") is None
+    raster = np.zeros((4, 88), bool)
+    raster[1, 40] = True
+    cache.put("handelbot", {"f1": 0.5, "precision": 0.6, "recall": 0.4}, raster)
+    metrics, got = cache.get("handelbot")
+    assert metrics["f1"] == 0.5 and got.dtype == bool and got[1, 40] and got.sum() == 1
+    assert EvalCache(cfg, run, episodes=3).get("handelbot") is None  # another episode count
+    other = PianoConfig()
+    other.rig.gap = replace(other.rig.gap, kp_scale=0.5)
+    assert EvalCache(other, run, episodes=5).get("handelbot") is None  # another rig
+    patient = PianoConfig()
+    patient.rig.rig = replace(
+        patient.rig.rig, safety=replace(patient.rig.rig.safety, midi_timeout_s=30.0), step_timeout_s=90.0
+    )
+    assert EvalCache(patient, run, episodes=5).get("handelbot") is not None  # wall-time watchdogs only
+    st = art.stat()
+    art.write_bytes(b"weights v2")  # Stage 2 ran again
+    os.utime(art, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert cache.get("handelbot") is None

@@ -162,3 +162,29 @@ def test_silent_keyboard_stops_the_hands_and_the_budget_holds(scripted):
         with pytest.raises(BudgetExceeded, match="budget"):
             rig.run_episode(song, OpenLoop(traj))
         assert rig.steps == song.horizon
+
+
+def test_first_target_waits_until_the_safety_node_names_the_episode():
+    """Targets (real-time priority) can overtake the reset on the bus; the safety node drops targets of an
+    episode it has not been reset to, so the rig waits for its status to name the new episode first."""
+    import threading
+    import time
+    from types import SimpleNamespace
+
+    rig = SimpleNamespace(
+        _cond=threading.Condition(), _status=SimpleNamespace(episode=2), config=RigConfig(step_timeout_s=0.2)
+    )
+    with pytest.raises(RigStopped, match="did not confirm the reset of episode 3"):
+        PianoRig._wait_safety_reset(rig, 3)
+
+    def reset_arrives():
+        time.sleep(0.1)
+        with rig._cond:
+            rig._status = SimpleNamespace(episode=3)
+            rig._cond.notify_all()
+
+    rig.config = RigConfig(step_timeout_s=10.0)
+    threading.Thread(target=reset_arrives).start()
+    t0 = time.monotonic()
+    PianoRig._wait_safety_reset(rig, 3)
+    assert 0.05 < time.monotonic() - t0 < 5.0

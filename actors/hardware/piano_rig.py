@@ -257,6 +257,21 @@ class PianoRig:
                     )
                 self._cond.wait(min(left, 0.05))
 
+    def _wait_safety_reset(self, episode: int) -> None:
+        """Targets travel at real-time priority and can overtake the (data-priority) reset on its way to the
+        safety node, which drops targets of an episode it has not been reset to: the plant would then wait
+        for commands that never come. So the first target waits until the node's status names the episode."""
+        with self._cond:
+            ok = self._cond.wait_for(
+                lambda: self._status is not None and self._status.episode >= episode,
+                timeout=self.config.step_timeout_s,
+            )
+        if not ok:
+            raise RigStopped(
+                f"the rig's safety node did not confirm the reset of episode {episode} within "
+                f"{self.config.step_timeout_s:.0f} s"
+            )
+
     def _apply_midi(self, keys: np.ndarray, up_to_tick: int) -> int:
         n = 0
         with self._cond:
@@ -292,6 +307,7 @@ class PianoRig:
             seed=seed,
         )
         s = self._wait_state(ep, -1)
+        self._wait_safety_reset(ep)
         keys = np.zeros(NUM_KEYS, dtype=bool)
         n_midi = 0
         view = self._view(0, s, keys)
