@@ -143,7 +143,7 @@ def _fill_replay_random(env_id: str, n: int, seed: int = 0):
     return worker.sample(max(1, n // 16), random_actions=True).flat_transitions()
 
 
-def _sb3_tqc(cfg, env, learning_starts: int):
+def _sb3_tqc(cfg, env, learning_starts: int, seed: int = 0):
     """sb3-contrib's TQC configured exactly as a dexray TQCConfig."""
     from sb3_contrib import TQC as SB3TQC
 
@@ -163,7 +163,7 @@ def _sb3_tqc(cfg, env, learning_starts: int):
             "n_quantiles": cfg.n_quantiles,
         },
         device="cpu",
-        seed=0,
+        seed=seed,
         verbose=0,
     )
 
@@ -176,6 +176,7 @@ def bench_tqc(
     net: str = "seed",
     solve_env: str | None = None,
     solve_return: float = -200.0,
+    solve_seeds: int = 3,
 ) -> dict:
     """TQC update throughput, dexray vs sb3-contrib configured identically, one thread each.
 
@@ -246,7 +247,9 @@ def bench_tqc(
         "quick": quick,
     }
     if not quick:
-        result |= _steps_to_solve(solve_env or env_id, cfg, solve_env_steps, solve_return)
+        result |= _steps_to_solve(
+            solve_env or env_id, cfg, solve_env_steps, solve_return, seeds=tuple(range(solve_seeds))
+        )
     return result
 
 
@@ -300,15 +303,16 @@ def solve_criterion(env_id: str, solve_return: float):
         ret = _mean_return(act, env_id)
         return {"mean_return": ret, "solved": ret >= solve_return, "score": ret}
 
-    return judge, 1_000
+    return judge, 500
 
 
-def _steps_to_solve(env_id: str, cfg, budget: int, solve_return: float = -200.0) -> dict:
-    """Env steps until each learner's deterministic policy passes ``solve_criterion``, budget permitting.
+def _steps_to_solve(env_id: str, cfg, budget: int, solve_return: float = -200.0, seeds=(0, 1, 2)) -> dict:
+    """Env steps until each learner's deterministic policy passes ``solve_criterion``, per seed.
 
     Both run the seed's regime, one update per env step, and are judged at the same env-step marks: sb3
     on one env, dexray with one rollout worker of one env on the local cluster (so its policy acts on
-    weights at most ``steps_per_sample`` steps old, a handicap sb3 does not have).
+    weights at most ``steps_per_sample`` steps old, a handicap sb3 does not have). The headline keys are
+    medians over ``seeds``, an unsolved run counting as the budget.
     """
     import gymnasium as gym
     import ray
@@ -328,31 +332,10 @@ def _steps_to_solve(env_id: str, cfg, budget: int, solve_return: float = -200.0)
         )
         return bundle.act
 
-    connect()
-    train_cfg = OffPolicyConfig(
-        num_workers=1,
-        envs_per_worker=1,
-        steps_per_sample=25,
-        total_env_steps=budget,
-        warmup_env_steps=cfg.batch_size,
-        utd=1.0,
-        eval_every_steps=eval_every,
-        tqc=cfg,
-    )
-    ours_curve = []
-
-    def ours_eval(weights):
-        result = judge(ours_act(weights))
-        ours_curve.append(float(result["score"]))
-        return result
-
-    start = time.perf_counter()
-    state, _ = train_offpolicy(train_cfg, env_id, {}, evaluate=ours_eval, stop_when_solved=True)
-    ours_seconds = time.perf_counter() - start
-
     class _EvalUntilSolved(BaseCallback):
-        solved_at = None
-        curve: list = []
+        def __init__(self):
+            super().__init__()
+            self.solved_at, self.curve = None, []
 
         def _on_step(self) -> bool:
             if self.num_timesteps % eval_every:
@@ -364,20 +347,61 @@ def _steps_to_solve(env_id: str, cfg, budget: int, solve_return: float = -200.0)
                 return False
             return True
 
-    model = _sb3_tqc(cfg, gym.make(env_id), learning_starts=cfg.batch_size)
-    callback = _EvalUntilSolved()
-    callback.curve = []
-    start = time.perf_counter()
-    model.learn(total_timesteps=budget, callback=callback)
+    connect()
+    runs = {"dexray": [], "sb3": []}
+    for seed in seeds:
+        train_cfg = OffPolicyConfig(
+            num_workers=1,
+            envs_per_worker=1,
+            steps_per_sample=25,
+            total_env_steps=budget,
+            warmup_env_steps=cfg.batch_size,
+            utd=1.0,
+            eval_every_steps=eval_every,
+            seed=seed,
+            tqc=cfg,
+        )
+        curve = []
+
+        def ours_eval(weights, curve=curve):
+            result = judge(ours_act(weights))
+            curve.append(float(result["score"]))
+            return result
+
+        start = time.perf_counter()
+        state, _ = train_offpolicy(train_cfg, env_id, {}, evaluate=ours_eval, stop_when_solved=True)
+        runs["dexray"].append(
+            {
+                "seed": seed,
+                "steps": state.solved_at_env_steps,
+                "wall_s": time.perf_counter() - start,
+                "curve": curve,
+            }
+        )
+        model = _sb3_tqc(cfg, gym.make(env_id), learning_starts=cfg.batch_size, seed=seed)
+        callback = _EvalUntilSolved()
+        start = time.perf_counter()
+        model.learn(total_timesteps=budget, callback=callback)
+        runs["sb3"].append(
+            {
+                "seed": seed,
+                "steps": callback.solved_at,
+                "wall_s": time.perf_counter() - start,
+                "curve": callback.curve,
+            }
+        )
     ray.shutdown()
+
+    def median(name):
+        return float(np.median([budget if r["steps"] is None else r["steps"] for r in runs[name]]))
+
     return {
         "solve_env": env_id,
         "solve_budget_env_steps": budget,
         "solve_eval_every_env_steps": eval_every,
-        "dexray_steps_to_solve": state.solved_at_env_steps,
-        "sb3_steps_to_solve": callback.solved_at,
-        "dexray_eval_scores": ours_curve,
-        "sb3_eval_scores": callback.curve,
-        "dexray_solve_wall_s": ours_seconds,
-        "sb3_solve_wall_s": time.perf_counter() - start,
+        "solve_seeds": list(seeds),
+        "dexray_steps_to_solve": median("dexray"),
+        "sb3_steps_to_solve": median("sb3"),
+        "dexray_solve_runs": runs["dexray"],
+        "sb3_solve_runs": runs["sb3"],
     }

@@ -104,6 +104,9 @@ def bench_tqc_cmd(
         "within 0.05 rad; any other env (e.g. Pendulum-v1) by a mean deterministic return ≥ --solve-return.",
     ),
     solve_return: float = typer.Option(-200.0, help="Mean return that counts as solved (non-pendubot envs)."),
+    solve_seeds: int = typer.Option(
+        3, help="Train-to-solve runs per learner (seeds 0..N-1); medians reported."
+    ),
     json_out: Path = typer.Option(None, "--json", help="Write the result here as JSON."),
 ) -> None:
     """TQC updates/s against sb3-contrib's TQC configured identically, and env steps to solve."""
@@ -119,6 +122,7 @@ def bench_tqc_cmd(
         solve_env_steps=solve_env_steps,
         solve_env=ids.get(solve_env, solve_env),
         solve_return=solve_return,
+        solve_seeds=solve_seeds,
     )
     write_result(result, json_out)
 

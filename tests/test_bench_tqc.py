@@ -22,7 +22,7 @@ def test_pendulum_solve_criterion_separates_a_controller_from_doing_nothing():
     # measured: −111 and −1072 (10 fixed-seed episodes, so the numbers are deterministic)
     assert good["solved"] and good["mean_return"] > -200
     assert not idle["solved"] and idle["mean_return"] < -900
-    assert every == 1_000
+    assert every == 500
 
 
 def test_pendubot_solve_criterion_is_the_hold_bar():
