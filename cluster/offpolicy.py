@@ -19,6 +19,7 @@ import ray
 from dexray.actors.rollout import PolicySpec, make_vector_env, remote_rollout_worker
 from dexray.cluster.errors import UserError
 from dexray.cluster.runtime import Demand, check_fits
+from dexray.cluster.stopping import StopRequest
 from dexray.learners.learner_actor import OFF_POLICY, OffPolicyLearner
 from dexray.learners.td3 import TD3Config
 from dexray.learners.tqc import TQCConfig
@@ -140,80 +141,83 @@ def train_offpolicy(
     next_eval = (state.env_steps // cfg.eval_every_steps + 1) * cfg.eval_every_steps
     pending_updates = 0
     weights, version = ray.get(learner.weights.remote())
-    while state.env_steps < cfg.total_env_steps:
-        if max_seconds is not None and time.monotonic() - start > max_seconds:
-            break
-        weights_ref = ray.put(weights)
-        warm = state.env_steps < cfg.warmup_env_steps
-        sample_refs, taught = [], []
-        for worker in workers:
-            worker.set_weights.remote(weights_ref, version)
-            taught.append(not warm and teacher_rng.random() < cfg.teacher_fraction)
-            sample_refs.append(
-                worker.sample.remote(
-                    cfg.steps_per_sample,
-                    random_actions=warm,
-                    use_teacher=taught[-1],
-                    teacher_noise=cfg.teacher_noise,
+    with StopRequest() as stop:
+        while state.env_steps < cfg.total_env_steps:
+            if max_seconds is not None and time.monotonic() - start > max_seconds:
+                break
+            if stop.requested:
+                break
+            weights_ref = ray.put(weights)
+            warm = state.env_steps < cfg.warmup_env_steps
+            sample_refs, taught = [], []
+            for worker in workers:
+                worker.set_weights.remote(weights_ref, version)
+                taught.append(not warm and teacher_rng.random() < cfg.teacher_fraction)
+                sample_refs.append(
+                    worker.sample.remote(
+                        cfg.steps_per_sample,
+                        random_actions=warm,
+                        use_teacher=taught[-1],
+                        teacher_noise=cfg.teacher_noise,
+                    )
                 )
+            train_ref = learner.train.remote(pending_updates)
+
+            good, episodes = [], []
+            for ref, worker, by_teacher in zip(sample_refs, workers, taught):
+                try:
+                    batch = ray.get(ref)
+                except ray.exceptions.RayActorError:  # the worker died: Ray restarts it; drop this batch
+                    state.worker_restarts += 1
+                    if cfg.teacher_fraction > 0:
+                        worker.set_teacher.remote(teacher)  # the restarted actor ran its constructor again
+                    continue
+                good.append(ref)
+                if not by_teacher:  # episode statistics describe the policy, not the teacher
+                    episodes.append(batch.episodes)
+                state.env_steps += batch.env_steps
+            metrics = ray.get(train_ref)
+            learner.add.remote(*good)
+            new_steps = len(good) * cfg.envs_per_worker * cfg.steps_per_sample
+            pending_updates = 0 if state.env_steps < cfg.warmup_env_steps else int(round(cfg.utd * new_steps))
+            weights, version = ray.get(learner.weights.remote())
+            state.iteration += 1
+
+            row = {
+                "env_steps": state.env_steps,
+                "iteration": state.iteration,
+                "worker_restarts": state.worker_restarts,
+            }
+            row |= {f"train/{k}": v for k, v in metrics.items()}
+            returns = np.concatenate([np.zeros(0), *(e.get("return", np.zeros(0)) for e in episodes)])
+            if len(returns):  # (an iteration may have no policy batch, or no episode that ended)
+                row["episode/return_mean"] = float(returns.mean())
+                row["episode/length_mean"] = float(np.concatenate([e["length"] for e in episodes]).mean())
+            if evaluate is not None and state.env_steps >= next_eval:
+                next_eval += cfg.eval_every_steps
+                result = evaluate(weights)
+                row |= {f"eval/{k}": v for k, v in result.items() if np.isscalar(v)}
+                score = float(result.get("score", -np.inf))
+                state.best_eval = max(state.best_eval, score)
+                if result.get("solved") and state.solved_at_env_steps is None:
+                    state.solved_at_env_steps = state.env_steps
+            state.history.append(
+                {k: row[k] for k in row if k in ("env_steps", "episode/return_mean", "eval/score")}
             )
-        train_ref = learner.train.remote(pending_updates)
-
-        good, episodes = [], []
-        for ref, worker, by_teacher in zip(sample_refs, workers, taught):
-            try:
-                batch = ray.get(ref)
-            except ray.exceptions.RayActorError:  # the worker died: Ray restarts it; drop this batch
-                state.worker_restarts += 1
-                if cfg.teacher_fraction > 0:
-                    worker.set_teacher.remote(teacher)  # the restarted actor ran its constructor again
-                continue
-            good.append(ref)
-            if not by_teacher:  # episode statistics describe the policy, not the teacher
-                episodes.append(batch.episodes)
-            state.env_steps += batch.env_steps
-        metrics = ray.get(train_ref)
-        learner.add.remote(*good)
-        new_steps = len(good) * cfg.envs_per_worker * cfg.steps_per_sample
-        pending_updates = 0 if state.env_steps < cfg.warmup_env_steps else int(round(cfg.utd * new_steps))
-        weights, version = ray.get(learner.weights.remote())
-        state.iteration += 1
-
-        row = {
-            "env_steps": state.env_steps,
-            "iteration": state.iteration,
-            "worker_restarts": state.worker_restarts,
-        }
-        row |= {f"train/{k}": v for k, v in metrics.items()}
-        returns = np.concatenate([np.zeros(0), *(e.get("return", np.zeros(0)) for e in episodes)])
-        if len(returns):  # (an iteration may have no policy batch, or no episode that ended)
-            row["episode/return_mean"] = float(returns.mean())
-            row["episode/length_mean"] = float(np.concatenate([e["length"] for e in episodes]).mean())
-        if evaluate is not None and state.env_steps >= next_eval:
-            next_eval += cfg.eval_every_steps
-            result = evaluate(weights)
-            row |= {f"eval/{k}": v for k, v in result.items() if np.isscalar(v)}
-            score = float(result.get("score", -np.inf))
-            state.best_eval = max(state.best_eval, score)
-            if result.get("solved") and state.solved_at_env_steps is None:
-                state.solved_at_env_steps = state.env_steps
-        state.history.append(
-            {k: row[k] for k in row if k in ("env_steps", "episode/return_mean", "eval/score")}
-        )
-        if logger is not None:
-            logger.log(state.env_steps, **row)
-        if bar is not None:
-            shown = {"ret": row["episode/return_mean"]} if "episode/return_mean" in row else {}
-            if "eval/hold_error_rad" in row:
-                shown["hold_err"] = row["eval/hold_error_rad"]
-            bar.advance(new_steps, ups=metrics.get("updates_per_s", 0.0), **shown)
-        if on_iteration is not None:
-            on_iteration(state, workers)
-        if stop_when_solved and state.solved_at_env_steps is not None:
-            break
-        if time.monotonic() - last_checkpoint > cfg.checkpoint_every_s:
-            checkpoint()
-            last_checkpoint = time.monotonic()
+            if logger is not None:
+                logger.log(state.env_steps, **row)
+            if bar is not None:
+                shown = {"ret": row["episode/return_mean"]} if "episode/return_mean" in row else {}
+                if "eval/hold_error_rad" in row:
+                    shown["hold_err"] = row["eval/hold_error_rad"]
+                bar.advance(new_steps, ups=metrics.get("updates_per_s", 0.0), **shown)
+            if on_iteration is not None:
+                on_iteration(state, workers)
+            if stop_when_solved and state.solved_at_env_steps is not None:
+                break
+            if time.monotonic() - last_checkpoint > cfg.checkpoint_every_s:
+                checkpoint()
+                last_checkpoint = time.monotonic()
     checkpoint()
     for actor in [*workers, learner]:
         ray.kill(actor)

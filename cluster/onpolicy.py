@@ -17,6 +17,7 @@ import torch
 
 from dexray.actors.rollout import PolicySpec, TrajectoryBatch, make_vector_env, remote_rollout_worker
 from dexray.cluster.runtime import Demand, check_fits
+from dexray.cluster.stopping import StopRequest
 from dexray.learners.ppo import PPO, PPOConfig
 
 
@@ -98,53 +99,56 @@ def train_onpolicy(
     ]
     history, env_steps = [], start_env_steps
     start = time.monotonic()
-    try:
-        for it in range(start_iteration, cfg.iterations):
-            if max_seconds is not None and time.monotonic() - start > max_seconds:
-                break
-            if max_env_steps is not None and env_steps >= max_env_steps:
-                break
-            t0 = time.monotonic()
-            weights_ref = ray.put(ppo.get_weights())
-            refs = []
+    with StopRequest() as stop:
+        try:
+            for it in range(start_iteration, cfg.iterations):
+                if max_seconds is not None and time.monotonic() - start > max_seconds:
+                    break
+                if stop.requested:
+                    break
+                if max_env_steps is not None and env_steps >= max_env_steps:
+                    break
+                t0 = time.monotonic()
+                weights_ref = ray.put(ppo.get_weights())
+                refs = []
+                for w in workers:
+                    w.set_weights.remote(weights_ref, it)
+                    refs.append(w.sample.remote(cfg.steps_per_iteration))
+                batches = []
+                for ref in refs:
+                    try:
+                        batches.append(ray.get(ref))
+                    except ray.exceptions.RayActorError:
+                        continue  # restarted by Ray; it gets the weights again next iteration
+                if not batches:
+                    continue
+                batch = concat_batches(batches)
+                sample_s = time.monotonic() - t0
+                env_steps += batch.env_steps
+                extra = aux_loss(it) if aux_loss is not None else None
+                stats = ppo.update(batch) if extra is None else ppo.update(batch, aux_loss=extra)
+                row = {
+                    "env_steps": env_steps,
+                    **{f"train/{k}": v for k, v in stats.items()},
+                    "time/sample_s": sample_s,
+                    "time/update_s": time.monotonic() - t0 - sample_s,
+                    "time/env_steps_per_s": batch.env_steps / max(sample_s, 1e-9),
+                }
+                if len(batch.episodes.get("return", [])):
+                    row["episode/return_mean"] = float(batch.episodes["return"].mean())
+                    for key, values in batch.episodes.items():
+                        if key not in ("return", "length") and len(values):
+                            row[f"episode/{key}_mean"] = float(np.mean(values))
+                if extend_row is not None:
+                    extend_row(batch, row)
+                history.append(row)
+                if logger is not None:
+                    logger.log(env_steps, **row)
+                if bar is not None:
+                    bar.advance(1, ret=row.get("episode/return_mean", float("nan")))
+                if on_iteration is not None:
+                    on_iteration(it, row)
+        finally:
             for w in workers:
-                w.set_weights.remote(weights_ref, it)
-                refs.append(w.sample.remote(cfg.steps_per_iteration))
-            batches = []
-            for ref in refs:
-                try:
-                    batches.append(ray.get(ref))
-                except ray.exceptions.RayActorError:
-                    continue  # restarted by Ray; it gets the weights again next iteration
-            if not batches:
-                continue
-            batch = concat_batches(batches)
-            sample_s = time.monotonic() - t0
-            env_steps += batch.env_steps
-            extra = aux_loss(it) if aux_loss is not None else None
-            stats = ppo.update(batch) if extra is None else ppo.update(batch, aux_loss=extra)
-            row = {
-                "env_steps": env_steps,
-                **{f"train/{k}": v for k, v in stats.items()},
-                "time/sample_s": sample_s,
-                "time/update_s": time.monotonic() - t0 - sample_s,
-                "time/env_steps_per_s": batch.env_steps / max(sample_s, 1e-9),
-            }
-            if len(batch.episodes.get("return", [])):
-                row["episode/return_mean"] = float(batch.episodes["return"].mean())
-                for key, values in batch.episodes.items():
-                    if key not in ("return", "length") and len(values):
-                        row[f"episode/{key}_mean"] = float(np.mean(values))
-            if extend_row is not None:
-                extend_row(batch, row)
-            history.append(row)
-            if logger is not None:
-                logger.log(env_steps, **row)
-            if bar is not None:
-                bar.advance(1, ret=row.get("episode/return_mean", float("nan")))
-            if on_iteration is not None:
-                on_iteration(it, row)
-    finally:
-        for w in workers:
-            ray.kill(w)
+                ray.kill(w)
     return ppo, history

@@ -89,3 +89,22 @@ def test_teacher_batches_feed_the_replay_but_not_the_policy_statistics(local_ray
 def test_a_configuration_that_cannot_fit_fails_fast(local_ray):
     with pytest.raises(UserError, match="needs 5 CPU but the cluster has 2 CPU"):
         train_offpolicy(small_config(num_workers=4, worker_cpus=1.0), "Pendulum-v1", {})
+
+
+def test_sigterm_ends_training_at_an_iteration_boundary_with_a_checkpoint(local_ray):
+    """The driver leaves its loop, writes the final checkpoint and returns, as at ``max_seconds``."""
+    import os
+    import signal
+
+    saved = []
+
+    def term_once(state, workers):
+        if state.iteration == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    cfg = small_config(total_env_steps=50_000, warmup_env_steps=200, checkpoint_every_s=1e9)
+    state, weights = train_offpolicy(
+        cfg, "Pendulum-v1", {}, on_iteration=term_once, on_checkpoint=lambda steps, st: saved.append(steps)
+    )
+    assert state.iteration == 3 and state.env_steps == 3 * 2 * 4 * 25  # stopped after the third iteration
+    assert saved == [state.env_steps] and weights
