@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dexray.actors.envs.pendubot_dynamics import state_from_observation
 from dexray.cluster.errors import UserError
 from dexray.cluster.offpolicy import OffPolicyConfig
 from dexray.learners.tqc import TQCConfig
@@ -119,10 +120,7 @@ class ObservationTeacher:
         self.controller.reset(n)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.stack(
-            [np.arctan2(obs[:, 0], obs[:, 1]), np.arctan2(obs[:, 2], obs[:, 3]), obs[:, 4], obs[:, 5]], 1
-        )
-        return self.controller(x, obs[:, 6])[:, None]
+        return self.controller(state_from_observation(obs), obs[:, 6])[:, None]
 
 
 def _baseline(plant: str, q=None):
@@ -148,7 +146,7 @@ def bc_teacher_for(cfg: PendubotTrainConfig):
 
     targets = TARGETS if cfg.env.plant == "accel" else (0.0,)
     baseline = _baseline(cfg.env.plant, cfg.teacher_q)
-    return LQRTeacher(baseline, targets, cfg.teacher_bc_gate, swing_up=cfg.teacher_bc_swingup)
+    return LQRTeacher(baseline, targets, cfg.teacher_bc_gate, with_swing_up=cfg.teacher_bc_swingup)
 
 
 def bundle_from_weights(
@@ -334,10 +332,7 @@ def relabel_rewards(replay: dict, env: PendubotEnvConfig) -> np.ndarray:
     if env.plant != "accel" or env.rate_weight:
         raise UserError("replay relabelling supports the accel plant without env.rate_weight")
     task = PendubotEnv(reward_form=env.reward_form, accel_reward=AccelReward(env.theta1_weight)).task
-    nxt = replay["next_obs"].astype(float)
-    x = np.stack(
-        [np.arctan2(nxt[:, 0], nxt[:, 1]), np.arctan2(nxt[:, 2], nxt[:, 3]), nxt[:, 4], nxt[:, 5]], 1
-    )
+    x = state_from_observation(replay["next_obs"])
     u = task.u_max * replay["actions"][:, 0].astype(float)
     return task.reward(x, x, u, u, replay["obs"][:, 6].astype(float)).astype(np.float32)
 

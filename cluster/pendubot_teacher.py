@@ -16,6 +16,8 @@ import math
 import numpy as np
 import torch
 
+from dexray.actors.envs.pendubot_dynamics import state_from_observation
+
 TARGETS = (-math.pi / 6, 0.0, math.pi / 6)
 
 
@@ -31,13 +33,15 @@ class LQRTeacher:
     eᵀSe < ``gate_cost`` (default: the controller's own hand-over threshold ``rho_in``). Observations whose
     τ is not one of ``targets`` use the nearest one.
 
-    With ``swing_up``, states outside the gate get the controller's own swing-up law as their target
+    With ``with_swing_up``, states outside the gate get the controller's own swing-up law as their target
     (gate 1 everywhere): the whole baseline, less its hysteresis, becomes the regulariser. Why: on the C.1
     torque plant TQC swung link 2 round and round and rarely reached the LQR's region at all.
     """
 
-    def __init__(self, controller, targets=TARGETS, gate_cost: float | None = None, swing_up: bool = False):
-        self.controller, self.swing_up = controller, swing_up
+    def __init__(
+        self, controller, targets=TARGETS, gate_cost: float | None = None, with_swing_up: bool = False
+    ):
+        self.controller, self.with_swing_up = controller, with_swing_up
         self.targets = torch.tensor(targets, dtype=torch.float32)
         ks, ss = zip(*(controller.lqr(t) for t in targets), strict=True)
         self.K = torch.tensor(np.stack([k[0] for k in ks]), dtype=torch.float32)  # [T, 4]
@@ -59,11 +63,10 @@ class LQRTeacher:
         u = -(self.K[idx] * e).sum(1)
         cost = torch.einsum("bi,bij,bj->b", e, self.S[idx], e)
         inside = cost < self.gate_cost
-        if self.swing_up:
-            e_np = e.double().numpy()
-            th = torch.stack([torch.atan2(obs[:, 0], obs[:, 1]), torch.atan2(obs[:, 2], obs[:, 3])], 1)
-            x = np.concatenate([th.double().numpy(), obs[:, 4:6].double().numpy()], axis=1)
-            u_swing = torch.as_tensor(np.nan_to_num(self.controller.swing_up(x, e_np)), dtype=u.dtype)
+        if self.with_swing_up:  # the swing-up law is numpy; a batch of 256 costs ~0.1 ms
+            x = state_from_observation(obs.numpy())
+            u_swing = self.controller.swing_up(x, e.double().numpy())
+            u_swing = torch.as_tensor(np.nan_to_num(u_swing), dtype=u.dtype)
             u = torch.where(inside, u, u_swing)
             inside = torch.ones_like(inside)
         action = (u / self.u_max).clamp(-1.0, 1.0)[:, None]

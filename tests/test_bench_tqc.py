@@ -26,21 +26,18 @@ def test_pendulum_solve_criterion_separates_a_controller_from_doing_nothing():
 
 
 def test_pendubot_solve_criterion_is_the_hold_bar():
-    from dexray.planners.pendubot_control import EnergyLQRAccel
+    from dexray.cluster.pendubot import teacher_for
 
     judge, every = solve_criterion("dexray/Pendubot-v0", -200.0)
-    lqr = EnergyLQRAccel()
+    lqr = teacher_for("accel")  # the energy+LQR baseline acting on observations
     lqr.reset(3)
-    result = judge(
-        lambda obs: lqr(
-            np.stack(
-                [np.arctan2(obs[:, 0], obs[:, 1]), np.arctan2(obs[:, 2], obs[:, 3]), obs[:, 4], obs[:, 5]], 1
-            ),
-            obs[:, 6],
-        )[:, None]
-    )
-    assert result["solved"] == (result["hold_error_rad"] <= 0.05) and every == 10_000
-    assert result["hold_error_rad"] < 0.05  # the model-based baseline holds every target on the nominal plant
+    result = judge(lqr)
+    assert every == 10_000
+    assert result["solved"] and result["hold_error_rad"] < 0.05  # the baseline holds every target
+    swing_only = teacher_for("accel")
+    swing_only.controller.gains.rho_in = -1.0  # never hands over to LQR: swings but cannot hold
+    swing_only.reset(3)
+    assert not judge(swing_only)["solved"]
 
 
 @pytest.mark.slow

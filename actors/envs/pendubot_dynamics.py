@@ -241,3 +241,10 @@ def observation(x: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
     tau = np.broadcast_to(np.asarray(tau, dtype=np.float32), x.shape[:-1])
     th1, th2, dth1, dth2 = np.moveaxis(x, -1, 0)
     return np.stack([np.sin(th1), np.cos(th1), np.sin(th2), np.cos(th2), dth1, dth2, tau], axis=-1)
+
+
+def state_from_observation(obs: np.ndarray) -> np.ndarray:
+    """The inverse of ``observation``: states ``[..., 4]`` (angles in [−π, π]) from 7-D observations."""
+    obs = np.asarray(obs, dtype=float)
+    th1, th2 = np.arctan2(obs[..., 0], obs[..., 1]), np.arctan2(obs[..., 2], obs[..., 3])
+    return np.stack([th1, th2, obs[..., 4], obs[..., 5]], axis=-1)

@@ -86,10 +86,7 @@ class RoadmapExecutor:
         self.worker = worker or EdgeWorker(roadmap.p)
         self.trajopt = self.worker.trajopt
         if max_command is not None and max_command != self.worker.setup.mpc.max_command:
-            mpc = self.worker.setup.mpc
-            saved, mpc.max_command = mpc.max_command, max_command
-            self.trajopt = self.worker.setup.trajopt("rctr")
-            mpc.max_command = saved
+            self.trajopt = self.worker.setup.trajopt("rctr", max_command=max_command)
         self.plant = MujocoPlant(self.worker.system)
         self.mode = mode
         self.q = None

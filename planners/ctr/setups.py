@@ -75,7 +75,9 @@ class SystemSetup:
     mpc: MpcSettings
     goal_walk: dict = field(default_factory=dict)  # parameters of the goal sampler
 
-    def trajopt(self, kind: str = "rctr", radius: float | None = None, T: int | None = None) -> CtrTrajOpt:
+    def trajopt(
+        self, kind: str = "rctr", radius: float | None = None, T: int | None = None, max_command=None
+    ) -> CtrTrajOpt:
         m, s = self.mpc, self.system
         bounds = None
         if m.joint_limits:
@@ -91,7 +93,7 @@ class SystemSetup:
             n_contacts=m.n_contacts,
             geometry=m.geometry,
             tr_scale_q=m.tr_scale_q,
-            max_command=m.max_command,
+            max_command=m.max_command if max_command is None else max_command,
             u_bounds=bounds,
         )
 
