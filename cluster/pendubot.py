@@ -52,6 +52,9 @@ class PendubotEnvConfig:
     rate_weight: float = 0.0
     # c1-torque only, 0 = off: a bonus for being still at the top (TorqueReward.still)
     still_bonus: float = 0.0
+    # c1-torque only: the policy's rate, 100 (held for 5 leaderboard steps) or 500 (every step); set
+    # train.tqc.gamma to 0.99^(100 / control_hz) to keep the horizon in seconds
+    control_hz: int = 100
 
     @property
     def env_id(self) -> str:
@@ -70,12 +73,18 @@ class PendubotEnvConfig:
         }
         if self.randomize not in presets:
             raise UserError(f"unknown randomisation {self.randomize!r}; choose from {sorted(presets)}")
-        kwargs = {"backend": self.backend, "domain_randomization": presets[self.randomize]}
+        dr = presets[self.randomize]
+        if self.plant == "c1-torque" and self.control_hz != 100 and dr is not None:
+            dr = dr.at_rate(max(1, round(self.control_hz / 100)))  # the presets' latency is in 10 ms steps
+        kwargs = {"backend": self.backend, "domain_randomization": dr}
         if self.plant == "accel":
+            if self.control_hz != 100:
+                raise UserError(f"the accel plant runs at 100 Hz, not env.control_hz={self.control_hz}")
             kwargs["reward_form"] = self.reward_form
             kwargs["accel_reward"] = AccelReward(self.theta1_weight, self.rate_weight)
         else:
             kwargs["torque_reward"] = TorqueReward(still=self.still_bonus)
+            kwargs["control_hz"] = self.control_hz
         return kwargs
 
 
@@ -123,8 +132,8 @@ class ObservationTeacher:
         return self.controller(state_from_observation(obs), obs[:, 6])[:, None]
 
 
-def _baseline(plant: str, q=None):
-    """The plant's energy-swing-up + LQR baseline at the policy's 100 Hz, with LQR weights ``q`` if given."""
+def _baseline(plant: str, q=None, control_hz: float = 100):
+    """The plant's energy-swing-up + LQR baseline at the policy's rate, with LQR weights ``q`` if given."""
     from dexray.planners.pendubot_control import EnergyLQRAccel, EnergyLQRTorque
 
     kwargs = {}
@@ -132,12 +141,12 @@ def _baseline(plant: str, q=None):
         if len(q) != 4:
             raise UserError(f"teacher_q needs 4 state weights (θ1, θ2, θ̇1, θ̇2), not {list(q)}")
         kwargs["Q"] = np.diag(np.asarray(q, dtype=float))
-    return EnergyLQRAccel(**kwargs) if plant == "accel" else EnergyLQRTorque(dt=0.01, **kwargs)
+    return EnergyLQRAccel(**kwargs) if plant == "accel" else EnergyLQRTorque(dt=1.0 / control_hz, **kwargs)
 
 
-def teacher_for(plant: str, q=None) -> ObservationTeacher:
+def teacher_for(plant: str, q=None, control_hz: float = 100) -> ObservationTeacher:
     """The plant's baseline acting on observations (a behaviour policy for ``train.teacher_fraction``)."""
-    return ObservationTeacher(_baseline(plant, q))
+    return ObservationTeacher(_baseline(plant, q, control_hz))
 
 
 def bc_teacher_for(cfg: PendubotTrainConfig):
@@ -145,7 +154,7 @@ def bc_teacher_for(cfg: PendubotTrainConfig):
     from dexray.cluster.pendubot_teacher import LQRTeacher
 
     targets = TARGETS if cfg.env.plant == "accel" else (0.0,)
-    baseline = _baseline(cfg.env.plant, cfg.teacher_q)
+    baseline = _baseline(cfg.env.plant, cfg.teacher_q, cfg.env.control_hz)
     return LQRTeacher(baseline, targets, cfg.teacher_bc_gate, with_swing_up=cfg.teacher_bc_swingup)
 
 
@@ -173,7 +182,7 @@ def bundle_from_weights(
                 "rates": "rad/s",
                 "target": "rad",
             },
-            "control_hz": 100,
+            "control_hz": cfg.env.control_hz,
             "algorithm": cfg.train.algo,
             "command": command,
             **(extra_meta or {}),
@@ -214,7 +223,7 @@ def evaluate(controller, cfg: PendubotTrainConfig) -> dict:
         return result
     from dexray.actors.envs.pendubot_leaderboard import evaluate_controller
 
-    result = evaluate_controller(controller)
+    result = evaluate_controller(controller, control_hz=cfg.env.control_hz)
     return {
         **result,
         "score": float(result.get("score_v2", 0.0)),
@@ -288,7 +297,9 @@ def train(
             resume=state,
             bar=bar,
             max_seconds=max_seconds,
-            teacher=teacher_for(cfg.env.plant, cfg.teacher_q) if cfg.train.teacher_fraction > 0 else None,
+            teacher=teacher_for(cfg.env.plant, cfg.teacher_q, cfg.env.control_hz)
+            if cfg.train.teacher_fraction > 0
+            else None,
             bc_teacher=bc_teacher_for(cfg) if bc_wanted else None,
         )
     final = evaluate(bundle_from_weights(weights, cfg, command).controller(), cfg)

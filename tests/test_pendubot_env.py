@@ -336,3 +336,39 @@ def test_replay_relabelling_reproduces_the_env_reward():
     assert relabelled.mean() < seed_run["rewards"].mean()
     with pytest.raises(UserError):
         relabel_rewards(seed_run, PendubotEnvConfig(rate_weight=0.3))
+
+
+def test_torque_plant_at_500_hz_earns_the_100_hz_return():
+    """The reward is a rate: the same 10 ms-held torque sequence at 100 and at 500 Hz gives the same states
+    and the same return up to sampling one time integral 5× finer (0.5 % on this swing; 1 % allowed).
+    smooth = 0: a step in u is priced per 10 ms, so it costs more at the faster rate."""
+    reward = TorqueReward(smooth=0.0, still=1.0)
+    slow = PendubotTorqueEnv(torque_reward=reward, reset_noise=0.0)
+    fast = PendubotTorqueEnv(torque_reward=reward, reset_noise=0.0, control_hz=500)
+    assert fast.task.default_steps == 5000 and slow.task.default_steps == 1000
+    slow.reset(seed=0)
+    fast.reset(seed=0)
+    u = 4.0 * np.sin(np.linspace(0.0, 12.0, 300))
+    r_slow = sum(slow.step([a])[1] for a in u)
+    r_fast = sum(fast.step([a])[1] for a in np.repeat(u, 5))
+    np.testing.assert_allclose(fast.state, slow.state, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(r_fast, r_slow, rtol=0.01)
+    with pytest.raises(UserError, match="control_hz"):
+        PendubotTorqueEnv(control_hz=300)
+
+
+def test_a_500_hz_config_keeps_the_latency_in_seconds():
+    from dexray.cluster.pendubot import PendubotEnvConfig
+
+    kw = PendubotEnvConfig(plant="c1-torque", randomize="leaderboard", control_hz=500).env_kwargs()
+    assert kw["control_hz"] == 500
+    assert kw["domain_randomization"].latency_steps == (0, 10)  # 0–20 ms, as (0, 2) at 100 Hz
+    env = gym.make("dexray/PendubotTorque-v0", control_hz=500)
+    env.reset(seed=0)
+    steps = 0
+    while True:
+        steps += 1
+        *_, term, trunc, _ = env.step([0.0])
+        if term or trunc:
+            break
+    assert trunc and steps == 5000  # a 10 s episode, ended by the env itself (no TimeLimit at 1000)

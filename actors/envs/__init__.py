@@ -9,7 +9,8 @@ import gymnasium as gym
 # (id, single-env entry point, vector entry point, max_episode_steps: None where the env ends episodes)
 _ENVS = (
     ("dexray/Pendubot-v0", "pendubot:PendubotEnv", "pendubot:PendubotVecEnv", 1000),
-    ("dexray/PendubotTorque-v0", "pendubot:PendubotTorqueEnv", "pendubot:PendubotTorqueVecEnv", 1000),
+    # the torque plant's episode is 10 s at its control_hz: it ends episodes itself
+    ("dexray/PendubotTorque-v0", "pendubot:PendubotTorqueEnv", "pendubot:PendubotTorqueVecEnv", None),
     ("dexray/Piano-v0", "piano:PianoEnv", "piano:PianoVecEnv", None),  # the song sets the horizon
     ("dexray/G1PlacePick-v0", "g1_placepick:G1PlacePickEnv", "g1_placepick:G1PlacePickVecEnv", None),
 )

@@ -9,8 +9,10 @@ off the equilibrium for τ ≠ 0).
 ``dexray/PendubotTorque-v0`` is the leaderboard plant: joint-1 torque ∈ [−6, 6] N·m on C.1 (Ir, b, cf = 0),
 RK4 at the leaderboard's 2 ms with the action held for 5 substeps, so the policy acts at 100 Hz like the
 seed's rig (and like double_pendulum's own SAC example); the leaderboard calls its controller every 2 ms, so
-a 10 ms policy is held for 5 calls there. Target 0 only. Reward (``TorqueReward``): tip-height shaping, a
-bonus inside the leaderboard's success region, and the v2 score's cost terms.
+a 10 ms policy is held for 5 calls there. ``control_hz=500`` gives the policy every leaderboard step
+(5000-step episodes; the reward is a rate, so returns match across rates). Target 0 only. Reward
+(``TorqueReward``): tip-height shaping, a bonus inside the leaderboard's success region, and the v2 score's
+cost terms.
 
 Both run on an analytic ODE (``pendubot_dynamics``) or on MuJoCo (``backend="mujoco"``): the acceleration
 plant there is enforced by computed torque on a stiff joint 1, so both backends integrate the same model.
@@ -140,6 +142,12 @@ class DomainRandomization:
         latency = int(rng.integers(lo, hi + 1)) if hi > 0 else 0
         return replace(base, **changes), latency
 
+    def at_rate(self, factor: int) -> DomainRandomization:
+        """The same randomisation for a controller ``factor`` times faster: latency is counted in control
+        steps, so its range scales to stay the same in seconds."""
+        lo, hi = self.latency_steps
+        return replace(self, latency_steps=(lo * factor, hi * factor))
+
 
 @dataclass(frozen=True)
 class TorqueReward:
@@ -241,15 +249,31 @@ class _AccelTask:
 
 
 class _TorqueTask:
-    """The double_pendulum C.1 pendubot driven by joint-1 torque, rewarded for the leaderboard's criteria."""
+    """The double_pendulum C.1 pendubot driven by joint-1 torque, rewarded for the leaderboard's criteria.
+
+    ``control_hz`` is the policy's rate: 100 (the action held for 5 of the leaderboard's 2 ms steps) or up to
+    500 (a new action every leaderboard step). The reward is a rate (× the control period / 10 ms) and the
+    smoothness term prices the torque change per 10 ms, so one trajectory earns the same return at every
+    rate and a discount of γ^(100 / control_hz) per step keeps the horizon in seconds.
+    """
 
     targets = (0.0,)
-    dt, substeps = 2e-3, 5
-    default_steps = 1000
+    dt = 2e-3
+    episode_s = 10.0
 
-    def __init__(self, params: TorqueParams, reward: TorqueReward, vel_limit: float = 30.0):
+    def __init__(
+        self, params: TorqueParams, reward: TorqueReward, control_hz: float = 100, vel_limit: float = 30.0
+    ):
+        substeps = 1.0 / (float(control_hz) * self.dt) if control_hz > 0 else 0.0
+        if substeps < 1 or abs(substeps - round(substeps)) > 1e-9:
+            raise UserError(
+                f"control_hz must divide the plant's 500 Hz (500, 250, 100, 50 ...), not {control_hz}"
+            )
         self.params, self.weights, self.vel_limit = params, reward, vel_limit
         self.u_max = params.torque_limit
+        self.substeps = int(round(substeps))
+        self.default_steps = int(round(self.episode_s / (self.dt * self.substeps)))
+        self.rate_scale = self.dt * self.substeps / 0.01
 
     def integrate(self, x, u, p):
         return torque_rk4(x, u, self.dt, p, self.substeps)
@@ -267,7 +291,8 @@ class _TorqueTask:
         r = 0.5 * (1.0 + h) + w.bonus * (h > 0.9) - w.cost * (np.pi / 5) * n * costs
         if w.still:
             r = r + w.still * within_upright(x, EPS_V2)
-        return r - w.smooth * ((u - u_prev) / self.u_max) ** 2
+        r = r - w.smooth * ((u - u_prev) / (self.u_max * self.rate_scale)) ** 2
+        return self.rate_scale * r
 
     def terminated(self, x):
         return (np.abs(x[:, 2:]) > self.vel_limit).any(axis=1) | ~np.isfinite(x).all(axis=1)
@@ -487,10 +512,12 @@ def _obs_space() -> gym.spaces.Box:
     return gym.spaces.Box(low, high, dtype=np.float32)
 
 
-def _make_task(kind, params, reward_form, torque_reward, accel_reward):
+def _make_task(kind, params, reward_form, torque_reward, accel_reward, control_hz):
     if kind == "accel":
+        if control_hz not in (None, 100):
+            raise UserError(f"the acceleration plant runs at 100 Hz (the seed's rig), not {control_hz}")
         return _AccelTask(params or AccelParams(), reward_form, accel_reward or AccelReward())
-    return _TorqueTask(params or TorqueParams(), torque_reward or TorqueReward())
+    return _TorqueTask(params or TorqueParams(), torque_reward or TorqueReward(), control_hz or 100)
 
 
 class PendubotEnv(gym.Env):
@@ -513,15 +540,17 @@ class PendubotEnv(gym.Env):
         domain_randomization: DomainRandomization | dict | None = None,
         reset_noise: float = 0.02,
         target: float | None = None,
-        max_episode_steps: int = 1000,
+        max_episode_steps: int | None = None,
         goal_tol: float = 0.1,
         render_mode: str | None = None,
         width: int = 320,
         height: int = 320,
         torque_reward: TorqueReward | None = None,
         accel_reward: AccelReward | None = None,
+        control_hz: float | None = None,
     ):
-        self.task = _make_task(self._kind, params, reward_form, torque_reward, accel_reward)
+        self.task = _make_task(self._kind, params, reward_form, torque_reward, accel_reward, control_hz)
+        max_episode_steps = max_episode_steps or self.task.default_steps
         self.dr = DomainRandomization.coerce(domain_randomization)
         self._batch = _Batch(self.task, 1, backend, self.dr, reset_noise, max_episode_steps, goal_tol, target)
         self.observation_space = _obs_space()
@@ -611,13 +640,15 @@ class PendubotVecEnv(VectorEnv):
         domain_randomization: DomainRandomization | dict | None = None,
         reset_noise: float = 0.02,
         target: float | None = None,
-        max_episode_steps: int = 1000,
+        max_episode_steps: int | None = None,
         goal_tol: float = 0.1,
         torque_reward: TorqueReward | None = None,
         accel_reward: AccelReward | None = None,
         render_mode: str | None = None,
+        control_hz: float | None = None,
     ):
-        self.task = _make_task(self._kind, params, reward_form, torque_reward, accel_reward)
+        self.task = _make_task(self._kind, params, reward_form, torque_reward, accel_reward, control_hz)
+        max_episode_steps = max_episode_steps or self.task.default_steps
         self.dr = DomainRandomization.coerce(domain_randomization)
         self.num_envs = int(num_envs)
         self._batch = _Batch(
