@@ -152,8 +152,20 @@ def score(
     table: Path = typer.Option(None, "--table", help="Write the leaderboard table here (markdown)."),
     plot: Path = typer.Option(None, "--plot", help="Write the nominal run's time series here (PNG)."),
     seed: int = typer.Option(0, "--seed"),
+    control_hz: int = typer.Option(
+        None, "--control-hz", help="Call the policy at this rate (default: its bundle's control_hz)."
+    ),
+    velocity_filter: float = typer.Option(
+        None, "--velocity-filter", help="Low-pass the measured rates, v̂ ← αv + (1−α)v̂ per call (α)."
+    ),
+    export: Path = typer.Option(
+        None, "--export", help="Write the policy with these deployment settings and its scores here."
+    ),
 ) -> None:
-    """RealAIGym leaderboard criteria, v1/v2 scores and the robustness battery on the C.1 torque plant."""
+    """RealAIGym leaderboard criteria, v1/v2 scores and the robustness battery on the C.1 torque plant.
+
+    A policy is scored at its bundle's rate and velocity filter unless --control-hz / --velocity-filter
+    say otherwise; --export saves it with the settings that were scored (a deployment, same weights)."""
     from dexray.actors.envs.pendubot_leaderboard import (
         DT,
         HeldController,
@@ -165,11 +177,18 @@ def score(
 
     name = "dexray energy+LQR"
     ctrl = _controller(controller, plant="c1-torque")
+    if controller == "energy-lqr" and (control_hz or velocity_filter or export):
+        raise UserError("--control-hz, --velocity-filter and --export apply to a policy bundle")
     if controller != "energy-lqr":
+        from dexray.learners.bundle import BundleController
+
         bundle = ctrl.bundle
         if bundle.meta.get("plant") != "c1-torque":
             raise UserError(f"{controller} was trained on plant {bundle.meta.get('plant')!r}, not c1-torque")
-        ctrl = HeldController(ctrl, max(1, round(1.0 / (bundle.meta.get("control_hz", 100) * DT))))
+        deployment = _deployment(bundle.meta, control_hz, velocity_filter)
+        bundle.meta.update(deployment)
+        ctrl = BundleController(bundle)
+        ctrl = HeldController(ctrl, max(1, round(1.0 / (bundle.meta["control_hz"] * DT))))
         name = f"dexray {bundle.meta.get('algorithm', 'policy').upper()}"
     result = leaderboard(ctrl, quick=quick, seed=seed)
     text = leaderboard_table(result, name=name)
@@ -179,6 +198,29 @@ def score(
     if plot is not None:
         tr = result["sim"]["trajectory"]
         plot_timeseries(tr["t"], tr["x"], tr["u"], plot, f"{name} on C.1 (leaderboard simulation)")
+    out = {**result, "sim": {k: v for k, v in result["sim"].items() if k != "trajectory"}}
     if json_out is not None:
-        out = {**result, "sim": {k: v for k, v in result["sim"].items() if k != "trajectory"}}
         atomic_write_text(json_out, json.dumps(out, indent=2, default=float) + "\n")
+    if export is not None:
+        rob = result["robustness"]
+        bundle.meta["leaderboard"] = json.dumps(
+            {
+                "seed": seed,
+                "sim": {k: v for k, v in out["sim"].items() if k != "criteria"},
+                "robustness": {k: rob[k] for k in ("mode", "score_v1", "score_v2", "tests_v1", "tests_v2")},
+            },
+            default=float,
+        )
+        print(f"policy: {bundle.save(export)}")
+
+
+def _deployment(meta: dict, control_hz: int | None, velocity_filter: float | None) -> dict:
+    """The rate and velocity filter a bundle is called with; a new rate keeps the trained one on record."""
+    out = {"control_hz": int(control_hz or meta.get("control_hz", 100))}
+    if control_hz and "trained_hz" not in meta:
+        out["trained_hz"] = int(meta.get("control_hz", 100))
+    if control_hz is not None and (control_hz <= 0 or 1.0 / (control_hz * 0.002) % 1 > 1e-9):
+        raise UserError(f"--control-hz must divide the leaderboard's 500 Hz, not {control_hz}")
+    if velocity_filter is not None:
+        out["velocity_filter_alpha"] = float(velocity_filter)
+    return out

@@ -136,6 +136,9 @@ class BundleController:
 
     The bundle's ``meta['observation']`` names how states become observations (only the pendubot's
     7-D layout exists today), so a rig need not know which env the policy was trained in.
+    ``meta['velocity_filter_alpha']`` (a deployment setting) low-passes the measured rates before the
+    policy sees them, v̂ ← α·v + (1 − α)·v̂ per call: a policy called faster than it was trained sees the
+    sensor noise averaged, as double_pendulum's controllers filter theirs.
     """
 
     def __init__(self, bundle: PolicyBundle):
@@ -146,9 +149,22 @@ class BundleController:
             raise UserError(f"policy observation layout {kind!r} has no state-to-observation mapping here")
         bundle.check_layout(OBS_NAMES, 1, what="the pendubot controller")
         self.bundle, self._observation = bundle, observation
+        alpha = bundle.meta.get("velocity_filter_alpha")
+        if alpha is not None and not 0.0 < float(alpha) <= 1.0:
+            raise UserError(f"velocity_filter_alpha must lie in (0, 1], not {alpha}")
+        self.alpha = None if alpha is None else float(alpha)
+        self._rates = None
 
     def reset(self, n: int) -> None:
-        """Stateless: an MLP policy keeps nothing between calls."""
+        """Forget the filtered rates (the MLP itself keeps nothing between calls)."""
+        self._rates = None
 
     def __call__(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
+        if self.alpha is not None:
+            x = np.array(x, dtype=float)
+            v = x[..., 2:]
+            if self._rates is None or self._rates.shape != v.shape:
+                self._rates = v.copy()
+            self._rates = self.alpha * v + (1.0 - self.alpha) * self._rates
+            x[..., 2:] = self._rates
         return self.bundle.act(self._observation(x, target))[..., 0]

@@ -69,3 +69,26 @@ def test_score_baseline_quick(tmp_path):
     result = json.loads(out.read_text())
     assert result["mode"] == "quick" and result["sim"]["success"]
     assert 0.3 < result["sim"]["score_v2"] < 1.0 and 0.5 < result["robustness"]["score_v2"] <= 1.0
+
+
+def test_score_exports_a_deployment_of_the_same_weights(tmp_path):
+    """--control-hz / --velocity-filter are scored and saved, the weights unchanged; bad values: one line."""
+    shipped = Path(__file__).resolve().parents[1] / "assets" / "policies" / "pendubot_c1_tqc.npz"
+    out = tmp_path / "deployed.npz"
+    dexray("pendubot", "score", "--controller", str(shipped), "--quick", "--control-hz", "100",
+           "--velocity-filter", "1.0", "--export", str(out))  # fmt: skip
+    before, after = PolicyBundle.load(shipped), PolicyBundle.load(out)
+    assert after.meta["control_hz"] == 100 and after.meta["velocity_filter_alpha"] == 1.0
+    assert (
+        after.meta["trained_hz"] == 100
+        and json.loads(after.meta["leaderboard"])["robustness"]["mode"] == "quick"
+    )
+    for (w0, b0), (w1, b1) in zip(before.layers, after.layers, strict=True):
+        np.testing.assert_array_equal(w0, w1)
+        np.testing.assert_array_equal(b0, b1)
+    for bad in (["--control-hz", "300"], ["--velocity-filter", "0"]):
+        run = subprocess.run(
+            [DEXRAY, "pendubot", "score", "--controller", str(shipped), "--quick", *bad],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert run.returncode == 2 and len(run.stderr.strip().splitlines()) == 1, run.stderr

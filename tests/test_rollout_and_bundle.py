@@ -82,3 +82,34 @@ def test_teacher_actions_are_recorded_in_normalised_units():
     worker.set_teacher(Constant())
     batch = worker.sample(5, use_teacher=True, teacher_noise=0.0)
     assert np.allclose(batch.actions, 0.5)
+
+
+def test_velocity_filter_low_passes_the_rates_the_policy_sees():
+    """meta velocity_filter_alpha: v̂ ← αv + (1 − α)v̂ per call, from the first measurement; reset forgets."""
+    from dexray.actors.envs.pendubot_dynamics import OBS_NAMES, observation
+
+    actor = TanhGaussianActor(7, 1, [16])
+    weights = {k: v.numpy() for k, v in actor.state_dict().items()}
+    kwargs = dict(
+        obs_names=list(OBS_NAMES),
+        action_names=["u"],
+        action_low=np.array([-6.0]),
+        action_high=np.array([6.0]),
+    )
+    bundle = PolicyBundle.from_torch_actor(
+        weights, "tanh_gaussian", meta={"velocity_filter_alpha": 0.25}, **kwargs
+    )
+    ctrl = bundle.controller()
+    x0 = np.array([[0.1, -0.2, 1.0, -2.0]])
+    x1 = np.array([[0.1, -0.2, 5.0, 2.0]])
+    target = np.zeros(1)
+    assert np.allclose(ctrl(x0, target), bundle.act(observation(x0, target))[..., 0])
+    seen = np.array([[0.1, -0.2, 0.25 * 5.0 + 0.75 * 1.0, 0.25 * 2.0 - 0.75 * 2.0]])
+    assert np.allclose(ctrl(x1, target), bundle.act(observation(seen, target))[..., 0])
+    ctrl.reset(1)
+    assert np.allclose(ctrl(x1, target), bundle.act(observation(x1, target))[..., 0])
+    bad = PolicyBundle.from_torch_actor(
+        weights, "tanh_gaussian", meta={"velocity_filter_alpha": 1.5}, **kwargs
+    )
+    with pytest.raises(UserError, match="velocity_filter_alpha"):
+        bad.controller()

@@ -22,28 +22,33 @@ def _controller():
 def test_layout_and_provenance():
     bundle = PolicyBundle.load(SHIPPED)
     assert bundle.meta["plant"] == "c1-torque" and bundle.meta["algorithm"] == "tqc"
-    assert bundle.meta["env_id"] == "dexray/PendubotTorque-v0" and bundle.meta["control_hz"] == 100
+    assert bundle.meta["env_id"] == "dexray/PendubotTorque-v0"
+    # trained at 100 Hz, deployed at the leaderboard's 500 Hz behind a velocity low-pass
+    assert bundle.meta["trained_hz"] == 100 and bundle.meta["control_hz"] == 500
+    assert bundle.meta["velocity_filter_alpha"] == 0.7
     assert list(bundle.action_low) == [-6.0] and list(bundle.action_high) == [6.0]
     assert bundle.meta["command"].startswith("dexray pendubot train")
 
 
 def test_swings_up_on_the_leaderboard_simulation():
-    """Scored at the leaderboard's 500 Hz with the policy's output held for 5 calls (its 100 Hz)."""
+    """Called at every one of the leaderboard's 2 ms steps, as its bundle declares."""
     result = lb.evaluate_controller(_controller())
-    assert result["control_hz"] == 100.0
-    assert result["success"] and result["swingup_time"] < 1.5  # measured: 0.77 s
+    assert result["control_hz"] == 500.0
+    assert result["success"] and result["swingup_time"] < 1.5  # measured: 0.73 s
     assert result["max_tau"] <= 6.0 + 1e-9
-    # measured: sim v1 0.857, v2 0.397 (the energy+LQR baseline: 0.851 / 0.402)
-    assert result["score_v1"] > 0.83 and result["score_v2"] > 0.37
+    # measured: sim v1 0.854, v2 0.424 (held at 100 Hz without the filter: 0.857 / 0.397; the energy+LQR
+    # baseline: 0.851 / 0.402)
+    assert result["score_v1"] > 0.83 and result["score_v2"] > 0.40
 
 
 def test_full_robustness_battery():
-    """The published battery (722 runs, seed 0; about 10 s), as the leaderboard table scores it."""
-    rob = lb.robustness(lb.HeldController(_controller(), 5))
-    # measured: v2 0.808 (seeds 1, 2: 0.817, 0.787), v1 0.921; published: AR-EAPO 0.913, evolsac 0.786,
-    # History-SAC 0.770; dexray's 500 Hz energy+LQR baseline 0.866
+    """The published battery (722 runs, seed 0; about 20 s), as the leaderboard table scores it."""
+    rob = lb.robustness(_controller())
+    # measured: v2 0.904 (seeds 1, 2: 0.885, 0.891), v1 0.947; the same weights held at 100 Hz without the
+    # filter: 0.808. Published: AR-EAPO 0.913, evolsac 0.786; dexray's 500 Hz energy+LQR baseline 0.866
     assert rob["mode"] == "full" and rob["runs"] == 722
-    assert rob["score_v2"] > 0.786 and rob["score_v1"] > 0.9
+    assert rob["score_v2"] > 0.88 and rob["score_v1"] > 0.92
+    assert rob["tests_v2"]["velocity_noise"] >= 0.95  # the low-pass's part: 0.52 held at 100 Hz unfiltered
     assert rob["tests_v2"]["torque_noise"] == 1.0 and rob["tests_v2"]["torque_response"] == 1.0
 
 
