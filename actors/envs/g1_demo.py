@@ -12,6 +12,15 @@ hand at the table, back the palm off to the right and up; grasp — hand off the
 the grasp stand pose, palm beside the object, in, close, lift; turn — clockwise on the spot (the object
 sweeps away from the table), raising it to the carry height. Cartesian palm goals move at a bounded speed
 and are turned into arm joint targets by damped least-squares IK (`actors.wbc.arm_ik`).
+
+The fingertip grip is not rigid (MuJoCo's soft contacts let a held object creep down the fingers and
+pivot while the body steps), which made 10 of the 12 failed cycles of the clean demonstrator (40 episodes):
+a box or tall prism that arrived tilted, held near its top, toppled when set down. Hence, all closed loop
+on measured state: the palm is rolled up under the carried object during the turn and walk (less creep),
+stood back up before placing by a wrist correction measured from the object's tilt (`stand_up`), a
+tilted object waits above its target until upright, and the hand opens once the object's lowest point
+touches down (pressing on an object resting on an edge tips it over). A palm goal out of reach gives up
+orientation before position, and a palm blocked for `max_stall` seconds has its goal re-seated.
 """
 
 from __future__ import annotations
@@ -41,6 +50,7 @@ _LEFT_TUCK = {
     "left_wrist_yaw_joint": 0.0,
 }
 _FINGER0 = 4 + len(UPPER_BODY_JOINT_NAMES)
+_CARRY_XY = (0.30, -0.17)  # held object relative to the pelvis while walking and turning
 _REACH_SEED = np.array([-0.2, -0.15, 0.0, 0.5, 0.0, 0.0, 0.0])  # right arm, forearm forward
 
 
@@ -61,7 +71,16 @@ class ScriptedDemonstrator:
         grasp_inset: float = 0.5,
         max_lag: float = 0.03,
         turn_clearance: float = 0.30,
+        carry_roll: float = 0.7,
+        unroll_distance: float = 0.3,
+        stand_up: bool = True,
+        max_tilt_fix: float = 0.5,
+        tilt_gate: float = 0.15,
+        max_stall: float = 1.0,
     ):
+        self.carry_roll, self.unroll_distance = carry_roll, unroll_distance
+        self.stand_up, self.max_tilt_fix, self.tilt_gate = stand_up, max_tilt_fix, tilt_gate
+        self.max_stall = max_stall
         self.max_lag, self.turn_clearance = max_lag, turn_clearance
         self.palm_speed, self.slow_speed = palm_speed, slow_speed
         self.walk_speed, self.turn_rate = walk_speed, turn_rate
@@ -79,8 +98,10 @@ class ScriptedDemonstrator:
         self.goal_rel = _rot_z(yaw).T @ (env.palm() - pel)  # palm goal in the pelvis heading frame
         self.goal = env.palm()
         self.world_goal = False
+        self.stall = 0.0  # seconds the palm has lagged its goal by more than max_lag
         self.q_arm = env.command[_RIGHT_ARM].copy()
         self.closure = 1.0 if env.task.held >= 0 and env.task.stage != 2 else 0.0  # resumes a carry
+        self.tilt_fix = np.zeros(3)  # world-frame rotation vector added to the palm's nominal orientation
 
     # -- helpers ----------------------------------------------------------------------------------
     def _ik(self, env, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
@@ -90,8 +111,45 @@ class ScriptedDemonstrator:
         if err > 0.01:
             q2, err2 = solve_arm_ik(env.model, env.data, "right", pos, rot, q_init=_REACH_SEED, iters=80)
             if err2 < err:
-                q = q2
+                q, err = q2, err2
+        for weight in (0.1, 0.0) if err > 0.01 else ():
+            # the palm pose is out of reach (low tables): give up orientation before position, warm-started
+            # from the compromise so the arm moves on continuously (else the palm lags its goal for ever)
+            q2, err2 = solve_arm_ik(
+                env.model,
+                env.data,
+                "right",
+                pos,
+                rot if weight else None,
+                q_init=q,
+                iters=40,
+                rot_weight=weight,
+            )
+            if err2 < err:
+                q, err = q2, err2
+            if err <= 0.01:
+                break
         return q
+
+    def _update_tilt_fix(self, env, yaw: float) -> None:
+        """Closed loop on the held object's tilt: the palm rotation that would stand it upright now.
+
+        The grip is not rigid (fingertip contacts let the object pivot while the body turns and walks); a
+        tilted tall or flat-sided object lands on an edge and topples when the hand opens. The correction
+        is measured from the object's and the palm's actual orientations, low-passed and bounded."""
+        d, t = env.data, env.task
+        z = d.xmat[env.slot_bodies[t.held]].reshape(3, 3)[:, 2]
+        axis = np.cross(z, [0.0, 0.0, 1.0])
+        s = float(np.linalg.norm(axis))
+        angle = math.atan2(s, float(z[2]))
+        align = _rotvec_to_mat(axis / s * angle) if s > 1e-9 else np.eye(3)
+        palm = d.site_xmat[env.palm_sites[1]].reshape(3, 3)
+        want = _mat_to_rotvec(align @ palm @ _rot_z(yaw).T)
+        want[2] = 0.0  # tilt only: the palm's yaw stays the heading's
+        self.tilt_fix = self.tilt_fix + 0.5 * (want - self.tilt_fix)
+        n = float(np.linalg.norm(self.tilt_fix))
+        if n > self.max_tilt_fix:
+            self.tilt_fix *= self.max_tilt_fix / n
 
     def _set_phase(self, phase: str) -> None:
         if phase != self.phase:
@@ -101,7 +159,12 @@ class ScriptedDemonstrator:
         """Move the palm goal towards world point `aim` (waiting while the palm lags it); True once
         there. The goal is kept relative to the pelvis heading frame, so it travels with a walking body."""
         if np.linalg.norm(self.palm - self.goal) > self.max_lag:
+            self.stall += dt
+            if self.stall > self.max_stall:  # blocked (contact, out of reach): re-seat the goal at the palm
+                self.goal, self.stall = self.palm.copy(), 0.0
+                self.goal_rel = self.frame.T @ (self.goal - self.pel)
             return False
+        self.stall = 0.0
         step = aim - self.goal
         dist = float(np.linalg.norm(step))
         arrived = dist <= speed * dt
@@ -170,7 +233,7 @@ class ScriptedDemonstrator:
         if t.stage == WALK:
             base = self._drive(env, tg["stand_xy"], tg["stand_yaw"])
             if t.held >= 0:
-                aim = self._body_goal(env, (0.30, -0.17), carry_z) - _rot_z(yaw) @ self._held_offset(env)
+                aim = self._body_goal(env, _CARRY_XY, carry_z) - _rot_z(yaw) @ self._held_offset(env)
             else:
                 aim = self._body_goal(env, (0.22, -0.22), table_h + 0.18)
             self._move_goal(aim, self.palm_speed, dt)
@@ -181,8 +244,15 @@ class ScriptedDemonstrator:
             if self.phase in ("", "lower"):
                 self._set_phase("lower")
                 aim = tg["place"] - _rot_z(yaw) @ self._held_offset(env) + np.array([0.0, 0.0, -0.01])
-                self._move_goal(aim, self.slow_speed, dt)
-                if obj[2] - tg["place"][2] < 0.006 or self.phase_time > 3.0:
+                up = env.data.xmat[env.slot_bodies[t.held]].reshape(3, 3)[2, 2]
+                level = env.slot_sphere[t.held] or math.acos(min(1.0, up)) < self.tilt_gate
+                if level or self.phase_time > 2.0:  # a tilted object waits until the hand has stood it up
+                    self._move_goal(aim, self.slow_speed, dt)
+                # landed: centre at its resting height, or (tilted, centre high) the lowest corner on the
+                # surface; pressing on then would tip it over
+                surface = tg["place"][2] - env.slot_base[t.held]
+                landed = obj[2] - tg["place"][2] < 0.006 or _lowest_point(env, t.held) - surface < 0.004
+                if landed or self.phase_time > 5.0:
                     self._set_phase("open")
             if self.phase == "open":
                 self.closure = 0.0
@@ -208,9 +278,24 @@ class ScriptedDemonstrator:
                     else float(np.clip(1.5 * err, -self.turn_rate, self.turn_rate))
                 )
                 base = np.array([0.0, 0.0, rate])  # clockwise: the held object swings away from the table
-            aim = self._body_goal(env, (0.30, -0.17), carry_z) - _rot_z(yaw) @ self._held_offset(env)
+            aim = self._body_goal(env, _CARRY_XY, carry_z) - _rot_z(yaw) @ self._held_offset(env)
             self._move_goal(aim, self.palm_speed, dt)
-        self.q_arm = self._ik(env, self.goal, _rot_z(yaw))
+        rot = _rot_z(yaw)
+        far = t.stage == WALK and np.linalg.norm(pel[:2] - tg["stand_xy"]) > self.unroll_distance
+        if self.carry_roll and t.held >= 0 and (t.stage == TURN or far):
+            # palm turned up under the carried object: its weight then presses it into the palm instead of
+            # hanging on the fingertips, which let it creep ~5 cm down the grip over a carry (a box slipped
+            # out); measured on 6 box carries: 5.0 cm → 1.0 cm at 0.7 rad
+            c, s_ = math.cos(self.carry_roll), math.sin(self.carry_roll)
+            rot = rot @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s_], [0.0, s_, c]])
+        if self.stand_up:
+            placing = t.stage == PREPLACE or (t.stage == PLACE and self.phase in ("", "lower"))
+            if t.held >= 0 and not env.slot_sphere[t.held] and placing:
+                self._update_tilt_fix(env, yaw)
+            elif t.stage != PLACE:  # back to the nominal palm orientation
+                self.tilt_fix = 0.7 * self.tilt_fix
+            rot = _rotvec_to_mat(self.tilt_fix) @ rot  # frozen while the hand opens and backs off
+        self.q_arm = self._ik(env, self.goal, rot)
         q = self.q_arm
         want = env.command.copy()
         want[:3] = base
@@ -241,7 +326,7 @@ class ScriptedDemonstrator:
         if self.phase == "clear":  # palm off the table, in front of its edge, above the top
             origin = env.layout.frames[t.table][0]
             local = heading.T @ (self.goal - origin)
-            local[0], local[2] = min(local[0], -0.02), max(local[2], 0.10)
+            local[0], local[2] = min(local[0], -0.06), max(local[2], 0.10)  # fingertips off the edge too
             edge = origin + heading @ local
             if self._move_goal(edge, self.palm_speed, dt) or self.phase_time > 1.5:
                 self._set_phase("step")
@@ -277,6 +362,34 @@ class ScriptedDemonstrator:
         else:
             a = 2.0 * (want[idx] - env._lo[idx]) / (env._hi[idx] - env._lo[idx]) - 1.0
         return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def _rotvec_to_mat(v: np.ndarray) -> np.ndarray:
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = np.asarray(v) / angle
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
+
+
+def _mat_to_rotvec(r: np.ndarray) -> np.ndarray:
+    quat, out = np.zeros(4), np.zeros(3)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(r).reshape(-1))
+    mujoco.mju_quat2Vel(out, quat, 1.0)
+    return out
+
+
+def _lowest_point(env, slot: int) -> float:
+    """World height of an object's lowest point (its geoms' bounding boxes, oriented as they are now)."""
+    m, d = env.model, env.data
+    body = env.slot_bodies[slot]
+    low = math.inf
+    for g in np.flatnonzero(m.geom_bodyid == body):
+        r = d.geom_xmat[g].reshape(3, 3)
+        centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+        low = min(low, float(d.geom_xpos[g, 2] + r[2] @ centre - np.abs(r[2]) @ half))
+    return low
 
 
 def _grasp_radius(name: str) -> float:
