@@ -8,7 +8,10 @@ contact configuration *re-fitted to the measured cube* (``RoadmapExecutor.fitted
 next edge starts from the contact its plan assumes. While the cube is more than half a tolerance
 from v's pose, a recovery follows (at most ``recoveries`` rounds): closed-loop MPC from the vertex
 grasp at v's yaw that turns the cube towards v (the other direction after an overshoot), then the
-re-fitted repositioning again. The edge succeeded if the cube then rests within the roadmap's
+re-fitted repositioning again; when the position error is the larger share of its tolerance (the
+cube slid across the palm, which turning does not undo) the round re-centres instead
+(``recentre_cube``: a contact configuration synthesised for v's pose from the measured cube, then
+the MPC towards it). The edge succeeded if the cube then rests within the roadmap's
 tolerances of v's pose (10 mm, 30 mrad by default, the paper's Table 6; not loosened). The plant's
 state carries over to the next edge, so errors are never reset: a long run of successes is a long
 run of physically consistent manipulation.
@@ -26,6 +29,21 @@ recoveries and the re-fit at gain 1 (stretch bound 0.05): 38 of 46, first failur
 all three (gain 0.5, the build's bound 0.1): 150 of 150, no cube lost, 57 edges needing a recovery
 (80 rounds), 130 of 150 within tolerance already after the edge's MPC, final errors median
 1.7 mm / 5 mrad, max 6.7 mm / 15 mrad, 1401 s for the tour.
+
+Re-centring. On the seed-1 tour (same roadmap) the cube crept across the palm, away from the finger
+bases (−x), over edges 14–18 and the turning recovery could not bring it back: 17 consecutive
+edges, then failures at 14–18 mm. The fingers do not reach the cube's −x face there (the
+synthesiser's reach pools hold no contact on it), so a push back is only available through the
+rotated faces; the synthesised grasp for v's pose and the MPC towards it find it in part (a 4.7 mm
+drift from that tour's state: 0.8 mm). With the re-centring rounds (release before the re-grasp,
+the re-grasp through the open hand when no path passes the check, at most two such rounds on top
+of the three turning ones) the seed-1 tour's first 40 edges all succeeded (32 in 722 s, then
+resumed from the saved plant state; 21 edges needed recoveries, 46 rounds, 12 of them re-centring;
+final errors median 1.9 mm / 6 mrad, max 4.3 mm / 13 mrad), and the seed-0 tour's first 32 still
+did (as before the change; max 5.0 mm / 15 mrad; the time budget stopped it there). Variants on
+the seed-1 tour: re-centring without the release and without extra rounds, 17 (a failed re-grasp
+path swept the cube 535 mrad); with the release, 14; with extra rounds only while a turning round
+remained, 21.
 """
 
 from __future__ import annotations
@@ -55,13 +73,17 @@ class EdgeRun:
     correction_steps: int = 0  # planner steps of the closed-loop correction after repositioning
     phases: dict = field(default_factory=dict)  # cube (mm, mrad) from the targets after each phase
     recoveries: int = 0  # correction + re-grasp rounds run after the first repositioning
+    recentres: int = 0  # of those, rounds that re-centred a drifted cube (``recovery_kind``)
 
 
 class RoadmapExecutor:
     """Runs edges of a Roadmap on one MujocoPlant (state kept between edges).
 
     ``correction_steps``: planner steps of each recovery's MPC; ``recoveries``: at most this many
-    recovery rounds per edge; ``refit``: re-fit vertex grasps to the measured cube; ``max_command``:
+    recovery rounds per edge; ``refit``: re-fit vertex grasps to the measured cube; ``recentre``: let a
+    recovery round re-centre a drifted cube (``recentre_cube``, ``recentre_steps`` planner steps), not
+    only turn it; up to ``max_recentres`` such rounds come on top of ``recoveries`` (a re-centring
+    leaves the yaw to the turning rounds); ``max_command``:
     the plan's stretch bound on the plant (None: the build's 0.1 rad); ``command_gain``: the stretch
     scale of executed MPC commands (module docstring)."""
 
@@ -77,8 +99,14 @@ class RoadmapExecutor:
         refit: bool = True,
         max_command: float | None = None,  # the plan's stretch bound on the plant (None: the build's)
         command_gain: float = 0.5,
+        recentre: bool = True,
+        recentre_steps: int = 15,
+        max_recentres: int = 2,
     ):
         self.rm = roadmap
+        self.recentre = recentre
+        self.recentre_steps = recentre_steps
+        self.max_recentres = max_recentres
         self.correction_steps = correction_steps
         self.recoveries = recoveries
         self.command_gain = command_gain
@@ -145,10 +173,21 @@ class RoadmapExecutor:
                 out[4 * i : 4 * i + 4] = fit[4 * i : 4 * i + 4]
         return out
 
-    def _regrasp(self, qa_target: np.ndarray) -> tuple[bool, str]:
-        """Collision-free repositioning from the measured state into qa_target, executed, then settled."""
+    def _regrasp(self, qa_target: np.ndarray, via_open: bool = False) -> tuple[bool, str]:
+        """Collision-free repositioning from the measured state into qa_target, executed, then settled.
+        ``via_open``: when no path passes the clearance check, go lift → open hand → lifted target →
+        target anyway (the planner's own fallback is the straight joint move, which can sweep the
+        cube; used by the re-centring rounds, whose synthesised grasps often have no checked path)."""
+        from dexray.planners.ctr.reposition import RepositionPath
+
         w = self.worker
-        path = w.repo.plan(self.plant.q, qa_target, w.qa_open)
+        q = self.plant.q
+        path = w.repo.plan(q, qa_target, w.qa_open)
+        if via_open and not path.ok:
+            lift = w.repo.p.lifts[1]
+            up1 = w.repo.lifted(w.repo._configure(q, qa_target), lift)
+            wps = [w.system.q_a(q), w.repo.lifted(q, lift), w.qa_open, up1, np.asarray(qa_target, float)]
+            path = RepositionPath(False, np.array(wps), lift, 0.0, path.reason)
         for u in path.commands(w.repo.p.speed):
             self.plant.step(u)
         for _ in range(3):  # settle
@@ -175,6 +214,58 @@ class RoadmapExecutor:
             done=w.setup.done(goal),
         )
 
+    def recovery_round(self, v: dict, pos: float, rot: float, heur=None, recentre: bool = True):
+        """One recovery round towards vertex v from the measured cube, (pos, rot) its errors: a
+        re-centring (``recentre_cube``) when ``recovery_kind`` says the drift is mostly translation,
+        else closed-loop MPC from the vertex grasp that turns the cube towards v (``recovery_grasp``);
+        then the repositioning into v's contact configuration re-fitted to the cube. ``recentre``
+        False: always turn. Returns (kind, MPC result, repositioning ok, first failure reason)."""
+        w = self.worker
+        kind = recovery_kind(pos, rot, self.rm.p) or "turn"
+        if kind == "recentre" and recentre:
+            corr, ok, why = self.recentre_cube(v["yaw"], heur)
+        else:
+            kind, ok, why = "turn", True, ""
+            grasp = recovery_grasp(self.rm, v, yaw_of(self.plant.q[w.cube]), self.rm.p.rot_tol / 2)
+            if grasp is not v:
+                ok, why = self._regrasp(self.fitted_grasp(grasp, self.plant.q))
+            goal = w.hand_config(np.asarray(v["qa"]), v["yaw"])
+            U0 = np.tile(self.plant.u_prev.copy(), (self.trajopt.T, 1))
+            corr = self._mpc(goal, self.correction_steps, U0, heur)
+        if kind == "recentre":
+            self._release()
+        ok2, why2 = self._regrasp(self.fitted_grasp(v, self.plant.q), via_open=kind == "recentre")
+        return kind, corr, ok and ok2, why or why2
+
+    def _release(self, lift: float = 0.025, steps: int = 3) -> None:
+        """Every fingertip backs off the cube (its outward normal and up, ``Repositioner.lifted``).
+        After a re-centring the synthesised grasp often has no collision-free repositioning path into
+        the vertex's grasp, and the failed plan's direct joint move then swept the cube round (a
+        9.9 → 572 mrad turn measured on the seed-1 tour's state); from the released hand it has one."""
+        qa = self.worker.repo.lifted(self.plant.q, lift)
+        for _ in range(steps):
+            self.plant.step(qa)
+
+    def recentre_cube(self, yaw: float, heur=None):
+        """One re-centring round: the cube has drifted across the palm, which turning cannot undo. A
+        contact configuration is synthesised at the measured cube for the goal "cube back at the palm
+        centre at ``yaw``" (the vertex's pose: the synthesiser's V − α·r² for that goal), the hand is
+        repositioned into it, and the closed-loop MPC runs ``recentre_steps`` towards that goal.
+        Returns (MPC result, repositioning ok, reason); the caller re-grasps into the vertex's
+        contact configuration afterwards."""
+        w = self.worker
+        q = self.plant.q.copy()
+        target = cube_pose(yaw)
+        syn = w.synth.synthesize(q, [target])
+        ok, why = True, ""
+        if syn.best is not None:
+            ok, why = self._regrasp(w.system.q_a(syn.best.q_hand), via_open=True)
+        goal = self.plant.q.copy()
+        goal[w.cube] = target
+        qa_r = self.plant.u_prev.copy()
+        res = self._mpc(goal, self.recentre_steps, np.tile(qa_r, (self.trajopt.T, 1)), heur)
+        return res, ok, why or ("" if syn.best is not None else "re-centring: no reachable grasp")
+
     def run_edge(self, eid: str) -> EdgeRun:
         """Edge u → v on the plant, from wherever the previous edge left it:
 
@@ -182,10 +273,11 @@ class RoadmapExecutor:
            the difference between the measured hand and the plan's start);
         2. the repositioning into v's contact configuration, re-fitted to the measured cube;
         3. while the cube is more than half a tolerance from v's pose (at most ``recoveries`` times):
-           closed-loop MPC of ``correction_steps`` from the contact configuration of v that turns the
-           cube towards v's yaw (re-fitted; v's other direction when the cube has overshot), then
-           2. again. The edge always ends in v's contact configuration at the measured cube, so the
-           next edge starts where its plan assumes (relative to the cube).
+           ``recovery_round``: a re-centring when the position error is the larger share of its
+           tolerance, else closed-loop MPC of ``correction_steps`` from the contact configuration of
+           v that turns the cube towards v's yaw (re-fitted; v's other direction when the cube has
+           overshot); then 2. again. The edge always ends in v's contact configuration at the
+           measured cube, so the next edge starts where its plan assumes (relative to the cube).
 
         The edge succeeded if the cube then rests within the roadmap's tolerances of v's pose."""
         from dexray.planners.ctr.stabilise import contact_heuristic
@@ -216,21 +308,23 @@ class RoadmapExecutor:
         mark("mpc", v)
         path_ok, path_reason = self._regrasp(self.fitted_grasp(v, self.plant.q))
         pos, rot = mark("reposition", v)
-        n_corr, n_rec = 0, 0
+        n_corr, n_rec, n_cen = 0, 0, 0
         half_pos, half_rot = self.rm.p.pos_tol / 2, self.rm.p.rot_tol / 2
-        while self.correction_steps and n_rec < self.recoveries and (pos > half_pos or rot > half_rot):
+        while self.correction_steps and (pos > half_pos or rot > half_rot):
+            # re-centring rounds come on top of the turning ones, at most max_recentres of them
+            allow = self.recentre and n_cen < self.max_recentres
+            if n_rec - n_cen >= self.recoveries and not (
+                allow and recovery_kind(pos, rot, self.rm.p) == "recentre"
+            ):
+                break
             n_rec += 1
-            grasp = recovery_grasp(self.rm, v, yaw_of(self.plant.q[w.cube]), half_rot)
-            if grasp is not v:
-                ok_, why = self._regrasp(self.fitted_grasp(grasp, self.plant.q))
-                path_ok, path_reason = path_ok and ok_, path_reason or why
-            qa_r = self.plant.u_prev.copy()
-            corr = self._mpc(goal, self.correction_steps, np.tile(qa_r, (T, 1)), heur)
+            kind, corr, ok_, why = self.recovery_round(v, pos, rot, heur, allow)
+            n_cen += int(kind == "recentre")
+            path_ok, path_reason = path_ok and ok_, path_reason or why
             n_corr += len(corr.us)
             cpu.append(corr.socp_cpu_ms)
-            ok_, why = self._regrasp(self.fitted_grasp(v, self.plant.q))
-            path_ok, path_reason = path_ok and ok_, path_reason or why
-            pos, rot = mark(f"recovery{n_rec}", v)
+            name = f"{'recentre' if kind == 'recentre' else 'recovery'}{n_rec}"
+            pos, rot = mark(name, v)
         self.q = self.plant.q
         ok = bool(pos <= self.rm.p.pos_tol and rot <= self.rm.p.rot_tol)
         reason = "" if ok else f"cube {pos * 1e3:.1f} mm / {rot * 1e3:.0f} mrad from {e['v']}"
@@ -251,7 +345,20 @@ class RoadmapExecutor:
             n_corr,
             phases,
             n_rec,
+            n_cen,
         )
+
+
+def recovery_kind(pos: float, rot: float, p) -> str | None:
+    """What a recovery round should correct: None within half of both tolerances; "recentre" when the
+    position error is over half its tolerance and the larger share of its tolerance (a cube that has
+    slid across the palm: the turning recovery cannot bring it back); "turn" otherwise."""
+    half_pos, half_rot = p.pos_tol / 2, p.rot_tol / 2
+    if pos <= half_pos and rot <= half_rot:
+        return None
+    if pos > half_pos and pos / p.pos_tol >= rot / p.rot_tol:
+        return "recentre"
+    return "turn"
 
 
 def recovery_grasp(roadmap: Roadmap, v: dict, yaw_now: float, within: float) -> dict:
