@@ -39,8 +39,8 @@ drift from that tour's state: 0.8 mm). With the re-centring rounds (release befo
 the re-grasp through the open hand when no path passes the check, at most two such rounds on top
 of the three turning ones) the seed-1 tour's first 40 edges all succeeded (32 in 722 s, then
 resumed from the saved plant state; 21 edges needed recoveries, 46 rounds, 12 of them re-centring;
-final errors median 1.9 mm / 6 mrad, max 4.3 mm / 13 mrad), and the seed-0 tour's first 32 still
-did (as before the change; max 5.0 mm / 15 mrad; the time budget stopped it there). Variants on
+final errors median 1.9 mm / 6 mrad, max 4.3 mm / 13 mrad), and the seed-0 tour (the bench's)
+still ran 150 of 150 (median 1.9 mm / 5.6 mrad, 55 edges with recoveries, 84 rounds, 1076 s). Variants on
 the seed-1 tour: re-centring without the release and without extra rounds, 17 (a failed re-grasp
 path swept the cube 535 mrad); with the release, 14; with extra rounds only while a turning round
 remained, 21.
