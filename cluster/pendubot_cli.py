@@ -167,11 +167,11 @@ def score(
     A policy is scored at its bundle's rate and velocity filter unless --control-hz / --velocity-filter
     say otherwise; --export saves it with the settings that were scored (a deployment, same weights)."""
     from dexray.actors.envs.pendubot_leaderboard import (
-        DT,
         HeldController,
         leaderboard,
         leaderboard_table,
         plot_timeseries,
+        steps_per_call,
     )
     from dexray.cluster.rundir import atomic_write_text
 
@@ -188,7 +188,7 @@ def score(
         deployment = _deployment(bundle.meta, control_hz, velocity_filter)
         bundle.meta.update(deployment)
         ctrl = BundleController(bundle)
-        ctrl = HeldController(ctrl, max(1, round(1.0 / (bundle.meta["control_hz"] * DT))))
+        ctrl = HeldController(ctrl, steps_per_call(bundle.meta["control_hz"]))  # refuses a bad rate
         name = f"dexray {bundle.meta.get('algorithm', 'policy').upper()}"
     result = leaderboard(ctrl, quick=quick, seed=seed)
     text = leaderboard_table(result, name=name)
@@ -219,8 +219,6 @@ def _deployment(meta: dict, control_hz: int | None, velocity_filter: float | Non
     out = {"control_hz": int(control_hz or meta.get("control_hz", 100))}
     if control_hz and "trained_hz" not in meta:
         out["trained_hz"] = int(meta.get("control_hz", 100))
-    if control_hz is not None and (control_hz <= 0 or 1.0 / (control_hz * 0.002) % 1 > 1e-9):
-        raise UserError(f"--control-hz must divide the leaderboard's 500 Hz, not {control_hz}")
     if velocity_filter is not None:
         out["velocity_filter_alpha"] = float(velocity_filter)
     return out

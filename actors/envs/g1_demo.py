@@ -29,6 +29,7 @@ import math
 
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from dexray.actors.envs import g1_obs as L
 from dexray.actors.envs.g1_task import GRASP, PLACE, PREPLACE, TURN, WALK, wrap
@@ -142,9 +143,9 @@ class ScriptedDemonstrator:
         axis = np.cross(z, [0.0, 0.0, 1.0])
         s = float(np.linalg.norm(axis))
         angle = math.atan2(s, float(z[2]))
-        align = _rotvec_to_mat(axis / s * angle) if s > 1e-9 else np.eye(3)
+        align = Rotation.from_rotvec(axis / s * angle).as_matrix() if s > 1e-9 else np.eye(3)
         palm = d.site_xmat[env.palm_sites[1]].reshape(3, 3)
-        want = _mat_to_rotvec(align @ palm @ _rot_z(yaw).T)
+        want = Rotation.from_matrix(align @ palm @ _rot_z(yaw).T).as_rotvec()
         want[2] = 0.0  # tilt only: the palm's yaw stays the heading's
         self.tilt_fix = self.tilt_fix + 0.5 * (want - self.tilt_fix)
         n = float(np.linalg.norm(self.tilt_fix))
@@ -294,7 +295,9 @@ class ScriptedDemonstrator:
                 self._update_tilt_fix(env, yaw)
             elif t.stage != PLACE:  # back to the nominal palm orientation
                 self.tilt_fix = 0.7 * self.tilt_fix
-            rot = _rotvec_to_mat(self.tilt_fix) @ rot  # frozen while the hand opens and backs off
+            rot = (
+                Rotation.from_rotvec(self.tilt_fix).as_matrix() @ rot
+            )  # frozen while the hand opens and backs off
         self.q_arm = self._ik(env, self.goal, rot)
         q = self.q_arm
         want = env.command.copy()
@@ -362,22 +365,6 @@ class ScriptedDemonstrator:
         else:
             a = 2.0 * (want[idx] - env._lo[idx]) / (env._hi[idx] - env._lo[idx]) - 1.0
         return np.clip(a, -1.0, 1.0).astype(np.float32)
-
-
-def _rotvec_to_mat(v: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = np.asarray(v) / angle
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * K @ K
-
-
-def _mat_to_rotvec(r: np.ndarray) -> np.ndarray:
-    quat, out = np.zeros(4), np.zeros(3)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(r).reshape(-1))
-    mujoco.mju_quat2Vel(out, quat, 1.0)
-    return out
 
 
 def _lowest_point(env, slot: int) -> float:

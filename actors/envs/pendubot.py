@@ -40,7 +40,7 @@ from dexray.actors.envs.pendubot_dynamics import (
     torque_rk4,
     wrap_angle,
 )
-from dexray.actors.envs.pendubot_leaderboard import EPS_V2, within_upright
+from dexray.actors.envs.pendubot_leaderboard import DT, EPS_V2, steps_per_call, within_upright
 from dexray.actors.envs.vector import episode_info, scatter
 from dexray.assets.pendubot import PendubotBody, build_model
 from dexray.cluster.errors import UserError
@@ -258,20 +258,15 @@ class _TorqueTask:
     """
 
     targets = (0.0,)
-    dt = 2e-3
+    dt = DT
     episode_s = 10.0
 
     def __init__(
         self, params: TorqueParams, reward: TorqueReward, control_hz: float = 100, vel_limit: float = 30.0
     ):
-        substeps = 1.0 / (float(control_hz) * self.dt) if control_hz > 0 else 0.0
-        if substeps < 1 or abs(substeps - round(substeps)) > 1e-9:
-            raise UserError(
-                f"control_hz must divide the plant's 500 Hz (500, 250, 100, 50 ...), not {control_hz}"
-            )
         self.params, self.weights, self.vel_limit = params, reward, vel_limit
         self.u_max = params.torque_limit
-        self.substeps = int(round(substeps))
+        self.substeps = steps_per_call(control_hz)
         self.default_steps = int(round(self.episode_s / (self.dt * self.substeps)))
         self.rate_scale = self.dt * self.substeps / 0.01
 

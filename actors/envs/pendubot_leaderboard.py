@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dexray.actors.envs.pendubot_dynamics import TorqueParams, tip_height, torque_rk4, wrap_angle
+from dexray.cluster.errors import UserError
 
 DT = 0.002
 T_FINAL = 10.0
@@ -245,6 +246,16 @@ class HeldController:
         return self._u
 
 
+def steps_per_call(control_hz: float) -> int:
+    """Leaderboard steps (2 ms) per call of a controller at ``control_hz``, which must divide 500 Hz."""
+    steps = 1.0 / (float(control_hz) * DT) if control_hz > 0 else 0.0
+    if steps < 1 or abs(steps - round(steps)) > 1e-9:
+        raise UserError(
+            f"control_hz must divide the plant's 500 Hz (500, 250, 100, 50 ...), not {control_hz}"
+        )
+    return int(round(steps))
+
+
 def _control_hz(controller) -> float | None:
     """A controller's own rate if it declares one (``control_hz``, or a PolicyBundle's ``meta``)."""
     hz = getattr(controller, "control_hz", None)
@@ -262,7 +273,7 @@ def evaluate_controller(
     updates; ``control_hz`` in the result says which rate was scored.
     """
     hz = control_hz if control_hz is not None else _control_hz(controller)
-    every = 1 if hz is None else max(1, int(round(1.0 / (hz * DT))))
+    every = 1 if hz is None else steps_per_call(hz)
     scored = controller if every == 1 else HeldController(controller, every)
     out = {k: v for k, v in sim_leaderboard(scored, params).items() if k != "trajectory"}
     out["control_hz"] = 1.0 / (DT * every)
