@@ -185,7 +185,7 @@ class RoadmapExecutor:
         path = w.repo.plan(q, qa_target, w.qa_open)
         if via_open and not path.ok:
             lift = w.repo.p.lifts[1]
-            up1 = w.repo.lifted(w.repo._configure(q, qa_target), lift)
+            up1 = w.repo.lifted(w.repo.configure(q, qa_target), lift)
             wps = [w.system.q_a(q), w.repo.lifted(q, lift), w.qa_open, up1, np.asarray(qa_target, float)]
             path = RepositionPath(False, np.array(wps), lift, 0.0, path.reason)
         for u in path.commands(w.repo.p.speed):

@@ -74,7 +74,8 @@ class Repositioner:
             self.cols.append(np.array(sorted(cols)))
         self.robot_pairs = None
 
-    def _configure(self, q_object: np.ndarray, qa: np.ndarray) -> np.ndarray:
+    def configure(self, q_object: np.ndarray, qa: np.ndarray) -> np.ndarray:
+        """The full configuration: the object's part of ``q_object`` with the hand at ``qa``."""
         q = np.array(q_object, float)
         q[self.system.qadr_a] = qa
         return q
@@ -116,7 +117,7 @@ class Repositioner:
             f = k / n
             if f > 1.0 - exempt_tail:
                 break
-            c = self.clearance(self._configure(q_object, a + (b - a) * f))
+            c = self.clearance(self.configure(q_object, a + (b - a) * f))
             worst = min(worst, c)
             if c < self.p.clearance:
                 return False, worst
@@ -130,7 +131,7 @@ class Repositioner:
         direct lift–move–descend paths collide."""
         s = self.system
         qa0 = s.q_a(q_start).copy()
-        q_target = self._configure(q_start, qa_target)
+        q_target = self.configure(q_start, qa_target)
         reason = ""
         plans = [(lift, None) for lift in self.p.lifts]
         if qa_open is not None:
@@ -149,7 +150,7 @@ class Repositioner:
                 tail = self.p.approach if i == len(wps) - 2 else 0.0
                 seg_ok, c = self._segment_ok(q_start, a, b, tail)
                 if i == 0:  # lifting off: only the end matters (the start is the MPC's final contact)
-                    c = self.clearance(self._configure(q_start, b))
+                    c = self.clearance(self.configure(q_start, b))
                     seg_ok = c >= self.p.clearance
                 worst = min(worst, c)
                 if not seg_ok:
