@@ -32,6 +32,7 @@ def _register_subapps() -> None:
     from dexray.cluster.ctr_cli import bench_ctr_cmd
     from dexray.cluster.g1_cli import app as g1_app
     from dexray.cluster.g1_cli import bench_g1_cmd
+    from dexray.cluster.g1_render_bench import bench_g1_render_cmd
     from dexray.cluster.grasp_cli import app as grasp_app
     from dexray.cluster.pendubot_cli import app as pendubot_app
     from dexray.cluster.piano_cli import app as piano_app
@@ -43,6 +44,7 @@ def _register_subapps() -> None:
     app.add_typer(piano_app, name="piano")
     app.add_typer(ctr_app, name="ctr")
     bench_app.command("g1")(bench_g1_cmd)
+    bench_app.command("g1-render")(bench_g1_render_cmd)
     bench_app.command("ctr")(bench_ctr_cmd)
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from dexray.cluster.errors import UserError
+from dexray.cluster.g1_sysid_cli import sysid_cmd
 
 app = typer.Typer(
     help="G1 loco-manipulation (VIRAL): privileged teacher over the WBC command API.", no_args_is_help=True
@@ -16,6 +17,7 @@ teacher_app = typer.Typer(
     help="The privileged teacher: RSI demonstrations, PPO training, evaluation.", no_args_is_help=True
 )
 app.add_typer(teacher_app, name="teacher")
+app.command("sysid")(sysid_cmd)
 
 
 @teacher_app.command("demos")

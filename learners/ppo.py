@@ -20,6 +20,7 @@ class PPOConfig:
     lr: float = 1e-3
     schedule: str = "adaptive"  # "adaptive" (KL-driven learning rate) or "fixed"
     desired_kl: float = 0.01
+    lr_bounds: tuple[float, float] = (1e-5, 1e-2)  # the adaptive rate stays inside these
     clip_param: float = 0.2
     clip_value_loss: bool = True
     value_loss_coef: float = 1.0
@@ -107,9 +108,9 @@ class PPO:
                 warming = self.updates < cfg.critic_warmup_updates
                 if cfg.schedule == "adaptive" and not warming:
                     if kl > 2 * cfg.desired_kl:
-                        self.lr = max(1e-5, self.lr / 1.5)
+                        self.lr = max(cfg.lr_bounds[0], self.lr / 1.5)
                     elif 0 < kl < cfg.desired_kl / 2:
-                        self.lr = min(1e-2, self.lr * 1.5)
+                        self.lr = min(cfg.lr_bounds[1], self.lr * 1.5)
                     for group in self.opt.param_groups:
                         group["lr"] = self.lr
                 ratio = torch.exp(logp - old_logp[idx])

@@ -13,6 +13,7 @@ _ENVS = (
     ("dexray/PendubotTorque-v0", "pendubot:PendubotTorqueEnv", "pendubot:PendubotTorqueVecEnv", None),
     ("dexray/Piano-v0", "piano:PianoEnv", "piano:PianoVecEnv", None),  # the song sets the horizon
     ("dexray/G1PlacePick-v0", "g1_placepick:G1PlacePickEnv", "g1_placepick:G1PlacePickVecEnv", None),
+    ("dexray/G1PlacePickVision-v0", "g1_vision:G1VisionEnv", "g1_vision:G1VisionVecEnv", None),
 )
 
 

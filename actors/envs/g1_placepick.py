@@ -73,6 +73,7 @@ class G1PlacePickConfig:
     max_seconds: float = 90.0
     rsi_path: str | None = None
     rsi_fraction: float = 1.0
+    hand_dynamics: str | None = None  # a `dexray g1 sysid` fit (hand_dynamics.json) the fingers get, or "rig"
     table_height_range: tuple[float, float] = TABLE_HEIGHT_RANGE
     start_noise: tuple[float, float, float] = (0.1, 0.1, 0.15)  # x, y (m), yaw (rad) at a fresh start
     object_yaw_noise: float = 0.3  # rad
@@ -141,6 +142,10 @@ class G1PlacePickEnv(gym.Env):
         self.scene = build_scene(self.scene_cfg)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)
+        if self.cfg.hand_dynamics:
+            from dexray.assets.g1.hand_dynamics import apply, resolve
+
+            apply(self.model, resolve(self.cfg.hand_dynamics), self.data)
         self.wbc = controller or AssistedWBC()
         self.n_sub = substeps(self.wbc, self.model)
         self.n_control = round(self.cfg.policy_dt / self.wbc.control_dt)
@@ -164,6 +169,7 @@ class G1PlacePickEnv(gym.Env):
 
             self.demos = DemoSet.load(self.cfg.rsi_path, self)
         self._renderer = None
+        self.control_hook = None  # called with the period index after each WBC period (the camera's clock)
         self.task = TaskState()
         self.layout = TaskLayout(
             self.cfg.geometry, self.scene.layout.table_front_x, self.scene.layout.table_heights
@@ -341,9 +347,11 @@ class G1PlacePickEnv(gym.Env):
 
         cmd = WBCCommand.from_vector(self.command)
         m, d = self.model, self.data
-        for _ in range(n):
+        for i in range(n):
             d.ctrl[:] = self.wbc(cmd, m, d)
             mujoco.mj_step(m, d, nstep=self.n_sub)
+            if self.control_hook is not None:
+                self.control_hook(i)
 
     def episode_metrics(self) -> dict[str, float]:
         # a cycle in progress at truncation was not attempted to its end; a failed one was
