@@ -8,6 +8,8 @@ from pathlib import Path
 import typer
 
 from dexray.cluster.errors import UserError
+from dexray.cluster.g1_hil import hil_cmd
+from dexray.cluster.g1_student_cli import student_app
 from dexray.cluster.g1_sysid_cli import sysid_cmd
 
 app = typer.Typer(
@@ -17,6 +19,8 @@ teacher_app = typer.Typer(
     help="The privileged teacher: RSI demonstrations, PPO training, evaluation.", no_args_is_help=True
 )
 app.add_typer(teacher_app, name="teacher")
+app.command("hil")(hil_cmd)
+app.add_typer(student_app, name="student")
 app.command("sysid")(sysid_cmd)
 
 
@@ -50,6 +54,11 @@ def bcdata_cmd(
     ),
     beta: float = typer.Option(0.0, "--beta", help="DAgger: fraction of episodes the demonstrator acts."),
     cycles: int = typer.Option(3, "--cycles", help="Cycles per episode."),
+    objects: str = typer.Option(
+        "",
+        "--objects",
+        help="Comma-separated object pool (default: the teacher's eight), e.g. to focus on one.",
+    ),
 ) -> None:
     """Record (observation, demonstrator action, reward) data for behaviour cloning."""
     from dexray.cluster.g1 import G1EnvConfig
@@ -58,6 +67,8 @@ def bcdata_cmd(
     if episodes < 1 or cycles < 1 or noise < 0 or not 0 <= beta <= 1:
         raise UserError("--episodes and --cycles must be at least 1, --noise ≥ 0, --beta in [0, 1]")
     env = G1EnvConfig(max_cycles=cycles, max_seconds=30.0 * (cycles + 1))
+    if objects:
+        env.objects = [name.strip() for name in objects.split(",") if name.strip()]
     stats = record(
         out, episodes, seed=seed, noise=noise, policy=str(policy) if policy else None, beta=beta, env=env
     )

@@ -152,6 +152,7 @@ def record_bc_data(
         "policy": policy_name if policy is not None else None,
         "beta": beta if policy is not None else 1.0,
         "max_cycles": env.cfg.max_cycles,
+        "objects": list(env.cfg.objects),
         "stats": stats,
         "command": command,
     }

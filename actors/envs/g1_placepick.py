@@ -3,8 +3,11 @@
 The policy commands the whole-body controller (`actors.wbc`, the default `AssistedWBC` unless another
 `WholeBodyController` is passed), never motors. Each policy step (`policy_dt`, 0.1 s) accumulates the
 action into the WBC command (delta mode) or sets it (absolute mode), then runs the controller for
-`policy_dt / control_dt` periods. The loop, stages, spots and failure conditions are in `g1_task`; the
-reward in `g1_reward`; the observation and action layout in `g1_obs` (stable: the student depends on it).
+`policy_dt / control_dt` periods. The step is made of public pieces, for a caller that takes commands
+between WBC periods (the G1 rig's plant): `apply_action`, `tick` (one period), `update_task` (after
+`n_control` ticks: stages, failure, reward, the episode's end) and `observe`. The loop, stages, spots and
+failure conditions are in `g1_task`; the reward in `g1_reward`; the observation and action layout in
+`g1_obs` (stable: the student depends on it).
 
 Resets: with `rsi_path` a demonstration snapshot (`g1_rsi`) is restored with probability `rsi_fraction`
 (1 = every reset, VIRAL's RSI); otherwise a fresh start: both table heights drawn from U(0.68, 0.81) m,
@@ -119,6 +122,20 @@ class G1PlacePickConfig:
             )
 
 
+@dataclass(frozen=True)
+class TaskUpdate:
+    """What `G1PlacePickEnv.update_task` found at the end of one policy step."""
+
+    reward: float
+    parts: dict[str, float]  # the reward's terms (g1_reward.step_reward)
+    stage_before: int
+    advanced: int  # stage transitions this step (0 or 1)
+    cycle_done: bool  # a counted cycle completed
+    failure: int  # 0, or 1 + the index in FAILURES
+    terminated: bool  # failed
+    truncated: bool  # max_cycles counted cycles or max_seconds reached
+
+
 def _rot_z(yaw: float) -> np.ndarray:
     c, s = math.cos(yaw), math.sin(yaw)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -170,6 +187,7 @@ class G1PlacePickEnv(gym.Env):
             self.demos = DemoSet.load(self.cfg.rsi_path, self)
         self._renderer = None
         self.control_hook = None  # called with the period index after each WBC period (the camera's clock)
+        self.periods = 0
         self.task = TaskState()
         self.layout = TaskLayout(
             self.cfg.geometry, self.scene.layout.table_front_x, self.scene.layout.table_heights
@@ -219,7 +237,7 @@ class G1PlacePickEnv(gym.Env):
             self._fresh_start(rng, options)
         self.prev_action = np.zeros(L.ACTION_DIM) if self.restored_action is None else self.restored_action
         self._episode_start()
-        return self._observe(), {}
+        return self.observe(), {}
 
     def _fresh_start(self, rng: np.random.Generator, options: dict) -> None:
         cfg = self.cfg
@@ -276,7 +294,8 @@ class G1PlacePickEnv(gym.Env):
         self.task = TaskState(
             stage=WALK, table=0, place_spot=-1, grasp_spot=1, occupant=occupant, bootstrap=True
         )
-        self._run_wbc(5)  # let the objects settle on the tables
+        for _ in range(5):  # let the objects settle on the tables
+            self.tick()
         self.task.stage_time = self.task.cycle_time = 0.0
 
     def _set_tables(self, heights) -> None:
@@ -297,6 +316,7 @@ class G1PlacePickEnv(gym.Env):
         self.slot_base = np.array([object_spec(n).base_height for n in self.slots])
         self.slot_sphere = [object_spec(n).parts[0].gtype == mujoco.mjtGeom.mjGEOM_SPHERE for n in self.slots]
         self.elapsed = 0.0
+        self.periods = 0  # WBC periods since the last `update_task`
         self.cycles = 0
         self.cycle_times: list[float] = []
         self.max_stage = self.task.stage
@@ -304,7 +324,21 @@ class G1PlacePickEnv(gym.Env):
         self._contacts()
 
     # -- step -------------------------------------------------------------------------------------
+    # `step` is `apply_action`, `n_control` × `tick`, `update_task` and `observe`; a caller that runs the
+    # WBC period by period (the G1 rig's plant, which takes commands between periods) uses the same four.
     def step(self, action):
+        self.apply_action(action)
+        for _ in range(self.n_control):
+            self.tick()
+        u = self.update_task()
+        info: dict[str, Any] = {}
+        if u.terminated or u.truncated:
+            info["metrics"] = self.episode_metrics()
+        return self.observe(), u.reward, u.terminated, u.truncated, info
+
+    def apply_action(self, action) -> np.ndarray:
+        """Turn one policy action into the WBC command (delta: accumulated; absolute: set), within the
+        command bounds; returns the action as used (finite, clipped to [-1, 1]; it is `prev_action`)."""
         a = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64).reshape(L.ACTION_DIM)), -1.0, 1.0)
         idx = L.ACTION_COMMAND_INDEX
         if self.cfg.action_mode == "delta":
@@ -313,7 +347,28 @@ class G1PlacePickEnv(gym.Env):
             self.command[idx] = self._lo[idx] + (a + 1.0) * 0.5 * (self._hi[idx] - self._lo[idx])
         np.clip(self.command, self._lo, self._hi, out=self.command)
         self.prev_action = a
-        self._run_wbc(self.n_control)
+        return a
+
+    def tick(self) -> None:
+        """One WBC period (``control_dt``) under the current command; `control_hook` gets the period's
+        index since the last `update_task` (0 … n_control − 1 within a policy step)."""
+        from dexray.actors.wbc.command import WBCCommand
+
+        m, d = self.model, self.data
+        d.ctrl[:] = self.wbc(WBCCommand.from_vector(self.command), m, d)
+        mujoco.mj_step(m, d, nstep=self.n_sub)
+        if self.control_hook is not None:
+            self.control_hook(self.periods)
+        self.periods += 1
+
+    def update_task(self) -> TaskUpdate:
+        """The task's bookkeeping of one policy step, after its `n_control` ticks: clocks, contacts, at most
+        one stage transition, the failure check, the reward (of `prev_action`) and the episode's end."""
+        if self.periods != self.n_control:
+            raise RuntimeError(
+                f"update_task after {self.periods} WBC periods; a policy step is {self.n_control}"
+            )
+        self.periods = 0
         dt = self.cfg.policy_dt
         self.elapsed += dt
         self.task.stage_time += dt
@@ -330,28 +385,14 @@ class G1PlacePickEnv(gym.Env):
             advanced,
             cycle_done,
             failure > 0,
-            a,
+            self.prev_action,
         )
         terminated = failure > 0
         truncated = not terminated and (
             self.cycles >= self.cfg.max_cycles or self.elapsed >= self.cfg.max_seconds - 1e-9
         )
         self.failure = failure
-        info: dict[str, Any] = {}
-        if terminated or truncated:
-            info["metrics"] = self.episode_metrics()
-        return self._observe(), reward, terminated, truncated, info
-
-    def _run_wbc(self, n: int) -> None:
-        from dexray.actors.wbc.command import WBCCommand
-
-        cmd = WBCCommand.from_vector(self.command)
-        m, d = self.model, self.data
-        for i in range(n):
-            d.ctrl[:] = self.wbc(cmd, m, d)
-            mujoco.mj_step(m, d, nstep=self.n_sub)
-            if self.control_hook is not None:
-                self.control_hook(i)
+        return TaskUpdate(reward, parts, stage_before, advanced, cycle_done, failure, terminated, truncated)
 
     def episode_metrics(self) -> dict[str, float]:
         # a cycle in progress at truncation was not attempted to its end; a failed one was
@@ -561,7 +602,8 @@ class G1PlacePickEnv(gym.Env):
         return 0
 
     # -- observation ------------------------------------------------------------------------------
-    def _observe(self):
+    def observe(self):
+        """The observation now (`obs_mode`: the flat teacher vector or the proprio/privileged dict)."""
         d, jm = self.data, self.scene.jmap
         pel, yaw = self.pelvis_pose()
         R = _rot_z(yaw)
@@ -614,6 +656,8 @@ class G1PlacePickEnv(gym.Env):
             return np.concatenate([p, q])
         return {"proprio": p, "privileged": q}
 
+    _observe = observe  # the name older callers use
+
     # -- rendering --------------------------------------------------------------------------------
     def render(self):
         if self.render_mode != "rgb_array":
@@ -640,4 +684,4 @@ def G1PlacePickVecEnv(num_envs: int, autoreset_mode=gym.vector.AutoresetMode.NEX
     )
 
 
-__all__ = ["ENV_ID", "G1PlacePickConfig", "G1PlacePickEnv", "G1PlacePickVecEnv", "replace"]
+__all__ = ["ENV_ID", "G1PlacePickConfig", "G1PlacePickEnv", "G1PlacePickVecEnv", "TaskUpdate", "replace"]
