@@ -17,6 +17,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
 import zenoh
@@ -42,6 +43,35 @@ def rig_keys(rig: str) -> str:
     """The key expression matching every stream of one rig: ``dexray/<rig>/**``."""
     key(rig, "x", "x")
     return f"{KEY_ROOT}/{rig}/**"
+
+
+@dataclass(frozen=True)
+class RigKeys:
+    """Keys of one rig; several rigs can share a bus under different names (a subclass names the default)."""
+
+    rig: str
+
+    @property
+    def all(self) -> str:
+        return rig_keys(self.rig)
+
+
+@dataclass(frozen=True)
+class SafeRigKeys(RigKeys):
+    """The streams of a rig whose safety node stands between controller and plant, at the same places on
+    every such rig: the plant's commands, the safety status, the operator's control requests."""
+
+    @property
+    def command(self) -> str:  # the plant's commands, from the safety node
+        return key(self.rig, "safety", "command")
+
+    @property
+    def safety_status(self) -> str:  # SafetyStatus
+        return key(self.rig, "safety", "status")
+
+    @property
+    def control(self) -> str:  # RigControl, from the operator
+        return key(self.rig, "operator", "control")
 
 
 def free_port(host: str = "127.0.0.1") -> int:

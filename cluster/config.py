@@ -37,6 +37,15 @@ def load_config(cls: type[T], yaml_path: str | Path | None = None, overrides: It
     return _build(cls, data, "", where)
 
 
+def resume_config_path(resume: str | Path, config: str | Path | None, what: str) -> Path:
+    """The config a resumed run continues with: ``config`` if given, else the run directory's own
+    config.yaml; a missing one means ``resume`` is not a ``what`` run directory (a UserError)."""
+    path = Path(config or Path(resume) / "config.yaml")
+    if not path.is_file():
+        raise UserError(f"{resume} is not a {what} run directory (no config.yaml)")
+    return path
+
+
 def config_from_dict(cls: type[T], d: Mapping[str, Any]) -> T:
     """Build a `cls` from a nested mapping; absent keys keep their defaults."""
     _check_keys(cls, d, "", "")

@@ -88,6 +88,19 @@ class G1EnvConfig:
             kw["rsi_fraction"] = self.rsi_fraction
         return kw
 
+    def checked_env_kwargs(self) -> dict:
+        """`env_kwargs`, checked in the driver: bad env options and a missing or mismatched demo file are a
+        one-line error here, before the cluster starts, not a failure on every worker."""
+        from dexray.actors.envs.g1_placepick import G1PlacePickConfig
+
+        kw = self.env_kwargs()
+        G1PlacePickConfig.from_kwargs(**dict(kw))
+        if self.demos:
+            from dexray.actors.envs.g1_rsi import DemoSet
+
+            DemoSet.load(kw["rsi_path"])
+        return kw
+
 
 @dataclass
 class TeacherTrainConfig:
@@ -340,30 +353,21 @@ def train_teacher(
     import torch
 
     from dexray.actors.envs.g1_obs import ACTION_DIM, OBS_LAYOUT, TEACHER_DIM
-    from dexray.actors.envs.g1_placepick import ENV_ID, G1PlacePickConfig
+    from dexray.actors.envs.g1_placepick import ENV_ID
     from dexray.cluster.config import save_config
     from dexray.cluster.metrics import MetricsLogger
     from dexray.cluster.onpolicy import OnPolicyConfig, train_onpolicy
     from dexray.cluster.progress import progress
-    from dexray.cluster.rundir import RunDir, load_latest_checkpoint, save_checkpoint
+    from dexray.cluster.rundir import RunDir, resume_run, save_checkpoint
     from dexray.cluster.runtime import connect
     from dexray.learners.ppo import PPO
 
     command = command or current_command()
-    env_kwargs = cfg.env.env_kwargs()
-    G1PlacePickConfig.from_kwargs(**dict(env_kwargs))  # bad env options fail before the cluster starts
-    if cfg.env.demos:
-        from dexray.actors.envs.g1_rsi import DemoSet
-
-        DemoSet.load(env_kwargs["rsi_path"])  # a missing or mismatched demo file is a one-line error here
+    env_kwargs = cfg.env.checked_env_kwargs()
     torch.set_num_threads(1)
     state = None
     if resume:
-        run = RunDir.open(resume)
-        found = load_latest_checkpoint(run, weights_only=False)
-        if found is None:
-            raise UserError(f"{resume} has no checkpoint to resume from")
-        state = found[1]
+        run, state = resume_run(resume)
         if state.get("obs_layout") != OBS_LAYOUT or state.get("obs_dim") != TEACHER_DIM:
             raise UserError(
                 f"{resume}: its checkpoint is for observation layout {state.get('obs_layout')!r} "

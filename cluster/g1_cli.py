@@ -111,16 +111,14 @@ def train_cmd(
     address: str = typer.Option(None, "--address", help="Ray cluster; default RAY_ADDRESS, else embedded."),
 ) -> None:
     """Train the privileged PPO teacher on rollout workers; writes teacher.npz, metrics, plots, report."""
-    from dexray.cluster.config import load_config
+    from dexray.cluster.config import load_config, resume_config_path
     from dexray.cluster.g1 import TeacherTrainConfig, train_teacher
 
     overrides = (
         list(set_) + ([f"env.demos={demos}"] if demos else []) + ([f"init_bc={init_bc}"] if init_bc else [])
     )
     if resume is not None:
-        config = config or Path(resume) / "config.yaml"
-        if not Path(config).is_file():
-            raise UserError(f"{resume} is not a G1 teacher run directory (no config.yaml)")
+        config = resume_config_path(resume, config, "G1 teacher")
     cfg = load_config(TeacherTrainConfig, config, overrides)
     run, path, final = train_teacher(
         cfg,

@@ -199,13 +199,12 @@ def train_student(
     import torch
 
     from dexray.actors.envs.g1_obs import ACTION_DIM, OBS_LAYOUT, PROPRIO_DIM
-    from dexray.actors.envs.g1_placepick import G1PlacePickConfig
     from dexray.actors.student_rollout import concat_student_batches, mixture_roles, remote_student_worker
     from dexray.cluster.config import save_config
     from dexray.cluster.g1 import TeacherPolicy, current_command
     from dexray.cluster.metrics import MetricsLogger
     from dexray.cluster.progress import progress
-    from dexray.cluster.rundir import RunDir, load_latest_checkpoint, save_checkpoint
+    from dexray.cluster.rundir import RunDir, resume_run, save_checkpoint
     from dexray.cluster.runtime import Demand, check_fits, connect
     from dexray.cluster.stopping import StopRequest
     from dexray.learners.dagger import DAggerBC
@@ -213,21 +212,12 @@ def train_student(
     command = command or current_command()
     cfg.validate()
     teacher = TeacherPolicy.load(cfg.teacher)  # a missing or mismatched file is one line here
-    env_kwargs = cfg.env.env_kwargs()
-    G1PlacePickConfig.from_kwargs(**dict(env_kwargs))  # bad env options fail before the cluster starts
-    if cfg.env.demos:
-        from dexray.actors.envs.g1_rsi import DemoSet
-
-        DemoSet.load(env_kwargs["rsi_path"])  # a missing or mismatched demo file is a one-line error here
+    env_kwargs = cfg.env.checked_env_kwargs()
     vision = vision_config(cfg.dr, cfg.student.image_size, cfg.vision)
     torch.set_num_threads(1)
     state = None
     if resume:
-        run = RunDir.open(resume)
-        found = load_latest_checkpoint(run, weights_only=False)
-        if found is None:
-            raise UserError(f"{resume} has no checkpoint to resume from")
-        state = found[1]
+        run, state = resume_run(resume)
         try:
             _progress_ok(state, cfg)
         except UserError as e:

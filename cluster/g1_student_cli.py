@@ -59,14 +59,12 @@ def train_cmd(
 ) -> None:
     """DAgger + BC distillation of the teacher on rendering rollout workers; writes student.npz, metrics,
     plots and report.md in the run directory."""
-    from dexray.cluster.config import load_config
+    from dexray.cluster.config import load_config, resume_config_path
     from dexray.cluster.g1_student import StudentTrainConfig, train_student
 
     overrides = list(set_) + ([f"teacher={teacher}"] if teacher else [])
     if resume is not None:
-        config = config or Path(resume) / "config.yaml"
-        if not Path(config).is_file():
-            raise UserError(f"{resume} is not a G1 student run directory (no config.yaml)")
+        config = resume_config_path(resume, config, "G1 student")
     cfg = load_config(StudentTrainConfig, config, overrides)
     run, path, final = train_student(
         cfg,

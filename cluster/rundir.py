@@ -238,3 +238,13 @@ def load_latest_checkpoint(
     except Exception as e:
         raise UserError(f"cannot read checkpoint {path}: {type(e).__name__}: {str(e).splitlines()[0]}") from e
     return int(blob["step"]), blob["state"]
+
+
+def resume_run(resume: str | Path) -> tuple[RunDir, dict[str, Any]]:
+    """The run directory a training continues in and the state of its newest checkpoint (the driver's
+    own file, so not torch's weights-only loader); a run with no checkpoint yet is a UserError."""
+    run = RunDir.open(resume)
+    found = load_latest_checkpoint(run, weights_only=False)
+    if found is None:
+        raise UserError(f"{resume} has no checkpoint to resume from")
+    return run, found[1]

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dexray.cluster.bus import key, rig_keys
+from dexray.cluster.bus import SafeRigKeys, key
 from dexray.cluster.codecs import MalformedMessage, doc, message
 
 RIG = "g1"
@@ -35,8 +35,9 @@ SIM_ONLY = "sim_only"
 
 
 @dataclass(frozen=True)
-class G1Keys:
-    """Keys of one G1 rig; several rigs can share a bus under different names."""
+class G1Keys(SafeRigKeys):
+    """Keys of one G1 rig; several rigs can share a bus under different names. `SafeRigKeys` gives
+    ``command`` (RigCommand), ``safety_status`` (SafetyStatus) and ``control`` (RigControl)."""
 
     rig: str = RIG
 
@@ -59,22 +60,6 @@ class G1Keys:
     @property
     def action(self) -> str:  # PolicyAction, from the controller
         return key(self.rig, "controller", "action")
-
-    @property
-    def command(self) -> str:  # RigCommand, from the safety node
-        return key(self.rig, "safety", "command")
-
-    @property
-    def safety_status(self) -> str:  # SafetyStatus
-        return key(self.rig, "safety", "status")
-
-    @property
-    def control(self) -> str:  # RigControl, from the operator
-        return key(self.rig, "operator", "control")
-
-    @property
-    def all(self) -> str:
-        return rig_keys(self.rig)
 
 
 @message("dexray.g1.CameraFrame")

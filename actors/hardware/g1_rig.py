@@ -25,7 +25,6 @@ in scripts.
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field, replace
@@ -38,9 +37,9 @@ from dexray.actors.hardware.g1_messages import G1Keys, RigControl, SafetyStatus,
 from dexray.actors.hardware.g1_plant import G1PlantNode, PlantConfig
 from dexray.actors.hardware.g1_safety import G1SafetyNode, SafetyConfig
 from dexray.actors.hardware.node_process import NodeProcess
-from dexray.cluster.bus import Hub, Inbox, Outbox, open_session
+from dexray.actors.hardware.rig_common import RigProcesses
+from dexray.cluster.bus import Outbox
 from dexray.cluster.errors import UserError
-from dexray.cluster.recorder import McapRecorder
 
 
 class RigStopped(UserError):
@@ -55,8 +54,10 @@ class RigConfig:
     status_timeout_s: float = 20.0  # wall time without a referee status from a running plant
 
 
-class G1Rig:
-    """The rig's processes and the operator's session (module doc)."""
+class G1Rig(RigProcesses):
+    """The rig's processes and the operator's session (module doc; lifecycle: `RigProcesses`)."""
+
+    recorder_settle_s = 0.2  # wall time for the last messages in flight (camera frames too) to reach it
 
     def __init__(
         self,
@@ -65,24 +66,12 @@ class G1Rig:
         record: str | Path | None = None,
         hand_dynamics: str | None = None,
     ):
+        super().__init__(record)
         self.policy_path, self.config, self.hand_dynamics = str(policy_path), config, hand_dynamics
-        self.record = Path(record) if record is not None else None
-        if self.record is not None and self.record.is_dir():
-            raise UserError(f"record path {self.record} is a directory; give a file name such as rig.mcap")
         self.controller = load_g1_controller(self.policy_path)  # a wrong file: one line, here, not in a child
         self.episodes = 0
-        self._hub = self._session = self._recorder = None
-        self._nodes: list[NodeProcess] = []
-        self.node_stats: dict = {}
-        self.recorder_stats: dict | None = None
 
     # --- lifecycle ---------------------------------------------------------------------------------
-    def __enter__(self) -> G1Rig:
-        return self.start()
-
-    def __exit__(self, exc_type, *_exc) -> None:
-        self.close(keep_recording=exc_type is None or issubclass(exc_type, UserError))
-
     def start(self) -> G1Rig:
         cfg = self.config
         plant_cfg = replace(cfg.plant, rig=cfg.rig)
@@ -90,62 +79,24 @@ class G1Rig:
             plant_cfg = replace(plant_cfg, image_size=self.controller.image_size)
         self.plant_config = plant_cfg
         self.keys = G1Keys(cfg.rig)
-        self._hub = Hub().start()
-        try:
-            self._session = open_session(self._hub.endpoint)
-            self._cond = threading.Condition()
-            self._task: TaskStatus | None = None
-            self._task_recv = 0.0
-            self._safety: SafetyStatus | None = None
-            self._task_in = Inbox(TaskStatus.codec, self._on_task).subscribe(self._session, self.keys.task)
-            self._safety_in = Inbox(SafetyStatus.codec, self._on_safety).subscribe(
-                self._session, self.keys.safety_status
-            )
-            self._control_out = Outbox(self._session, self.keys.control, RigControl.codec, block=True)
-            if self.record is not None:
-                self._recorder = McapRecorder(self._session, cfg.rig, self.record)
-            ep = self._hub.endpoint
-            self._nodes = [
-                NodeProcess(G1PlantNode(plant_cfg, self.hand_dynamics), ep, "g1-plant"),
-                NodeProcess(G1SafetyNode(replace(cfg.safety, rig=cfg.rig)), ep, "g1-safety"),
-                NodeProcess(G1ControllerNode(self.policy_path, cfg.rig), ep, "g1-controller"),
-            ]
-            for n in self._nodes:
-                n.start()
-            for n in self._nodes:
-                n.wait_ready(120.0)
-            time.sleep(0.3)  # subscriptions reach the hub before the first message
-            for n in self._nodes:
-                n.go()
-        except BaseException:
-            self.close(keep_recording=False)
-            raise
+        self._launch(cfg.rig, ready_timeout_s=120.0)
         return self
 
-    def close(self, keep_recording: bool = True) -> dict:
-        stats = {}
-        for n in self._nodes:
-            try:
-                stats[n.name] = n.stop()
-            except RuntimeError as e:
-                stats[n.name] = {"error": str(e).splitlines()[0]}
-                n.kill()
-        self._nodes = []
-        if self._recorder is not None:
-            time.sleep(0.2)  # the last messages in flight reach the recorder
-            self.recorder_stats = self._recorder.stats()
-            self._recorder.close(keep=keep_recording)
-            self._recorder = None
-        if self._session is not None:
-            self._task_in.close()
-            self._safety_in.close()
-            self._session.close()
-            self._session = None
-        if self._hub is not None:
-            self._hub.close()
-            self._hub = None
-        self.node_stats = stats
-        return stats
+    def _connect(self, session) -> None:
+        self._task: TaskStatus | None = None
+        self._task_recv = 0.0
+        self._safety: SafetyStatus | None = None
+        self._inbox(TaskStatus.codec, self._on_task, self.keys.task)
+        self._inbox(SafetyStatus.codec, self._on_safety, self.keys.safety_status)
+        self._control_out = Outbox(session, self.keys.control, RigControl.codec, block=True)
+
+    def _make_nodes(self, endpoint: str) -> list[NodeProcess]:
+        cfg = self.config
+        return [
+            NodeProcess(G1PlantNode(self.plant_config, self.hand_dynamics), endpoint, "g1-plant"),
+            NodeProcess(G1SafetyNode(replace(cfg.safety, rig=cfg.rig)), endpoint, "g1-safety"),
+            NodeProcess(G1ControllerNode(self.policy_path, cfg.rig), endpoint, "g1-controller"),
+        ]
 
     def inject(self, command: str) -> None:
         """An operator request to the nodes ('mute_camera': the camera falls silent, for tests)."""

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 import traceback
 from typing import Any
 
@@ -41,7 +42,8 @@ def _child_main(node: Any, endpoint: str, conn, go, stop) -> None:
 
 
 class NodeProcess:
-    """``p = NodeProcess(node, endpoint).start(); ...; NodeProcess.go_all([p]); stats = p.stop()``."""
+    """``p = NodeProcess(node, endpoint).start(); p.wait_ready(); p.go(); ...; stats = p.stop()``
+    (`start_together` and `stop_all` do it for a rig's nodes)."""
 
     def __init__(self, node: Any, endpoint: str, name: str | None = None) -> None:
         self.node, self.endpoint = node, endpoint
@@ -103,3 +105,30 @@ class NodeProcess:
         if self._proc.is_alive():
             self._proc.kill()
         self._proc.join(5.0)
+
+
+def start_together(nodes: list[NodeProcess], ready_timeout_s: float = 30.0) -> int:
+    """Start the nodes, wait until every one is ready, then let them go at once so their clocks start
+    together; returns time.time_ns() just before the go (the run's t = 0)."""
+    for n in nodes:
+        n.start()
+    for n in nodes:
+        n.wait_ready(ready_timeout_s)
+    time.sleep(0.3)  # subscriptions reach the hub before the first message
+    t0_ns = time.time_ns()
+    for n in nodes:
+        n.go()
+    return t0_ns
+
+
+def stop_all(nodes: list[NodeProcess]) -> dict[str, dict]:
+    """Each node's statistics by name; a node that crashed or hung is killed and gets ``{"error": ...}``
+    (its first line), so closing a rig never stops half-way."""
+    stats = {}
+    for n in nodes:
+        try:
+            stats[n.name] = n.stop()
+        except RuntimeError as e:
+            stats[n.name] = {"error": str(e).splitlines()[0]}
+            n.kill()
+    return stats

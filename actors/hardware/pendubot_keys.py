@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dexray.cluster.bus import key, rig_keys
+from dexray.cluster.bus import RigKeys, key
 
 
 @dataclass(frozen=True)
-class PendubotKeys:
+class PendubotKeys(RigKeys):
     """Keys of one pendubot rig; several rigs can share a bus under different names."""
 
     rig: str = "pendubot"
@@ -32,7 +32,3 @@ class PendubotKeys:
     @property
     def push(self) -> str:  # Push, on request
         return key(self.rig, "operator", "push")
-
-    @property
-    def all(self) -> str:
-        return rig_keys(self.rig)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from dexray.actors.hardware.node_process import NodeProcess
+from dexray.actors.hardware.node_process import NodeProcess, start_together
 from dexray.actors.hardware.pendubot_controller import (
     ControllerConfig,
     PendubotControllerNode,
@@ -134,14 +134,7 @@ def run_hil_scenario(
             NodeProcess(ctrl_node, hub.endpoint, "controller"),
         ]
         try:
-            for n in nodes:
-                n.start()
-            for n in nodes:
-                n.wait_ready()
-            time.sleep(0.3)  # let the subscriptions reach the hub before the first sample
-            t0_ns = time.time_ns()
-            for n in nodes:
-                n.go()
+            t0_ns = start_together(nodes)
             pushes = _operator(session, keys, timeline, t0_ns, seconds)
             plant_stats, ctrl_stats = (n.stop() for n in nodes)
             time.sleep(0.1)  # the last messages in flight reach the recorder

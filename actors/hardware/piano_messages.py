@@ -16,15 +16,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dexray.cluster.bus import key, rig_keys
+from dexray.cluster.bus import SafeRigKeys, key
 from dexray.cluster.codecs import doc, message
 
 MIDI_NOTE_ON, MIDI_NOTE_OFF, MIDI_ACTIVE_SENSING = "note_on", "note_off", "active_sensing"
 
 
 @dataclass(frozen=True)
-class PianoKeys:
-    """Keys of one piano rig; several rigs can share a bus under different names."""
+class PianoKeys(SafeRigKeys):
+    """Keys of one piano rig; several rigs can share a bus under different names. `SafeRigKeys` gives
+    ``command`` (HandCommand, 80 Hz), ``safety_status`` (SafetyStatus) and ``control`` (RigControl)."""
 
     rig: str = "piano"
 
@@ -33,28 +34,12 @@ class PianoKeys:
         return key(self.rig, "controller", "target")
 
     @property
-    def command(self) -> str:  # HandCommand, 80 Hz, from the safety node
-        return key(self.rig, "safety", "command")
-
-    @property
-    def safety_status(self) -> str:  # SafetyStatus
-        return key(self.rig, "safety", "status")
-
-    @property
     def joint_state(self) -> str:  # JointState, every plant tick
         return key(self.rig, "plant", "joint_state")
 
     @property
     def midi(self) -> str:  # MidiEvent, from the keyboard
         return key(self.rig, "keyboard", "midi")
-
-    @property
-    def control(self) -> str:  # RigControl, from the operator
-        return key(self.rig, "operator", "control")
-
-    @property
-    def all(self) -> str:
-        return rig_keys(self.rig)
 
 
 @message("dexray.piano.PolicyTarget")

@@ -16,7 +16,6 @@ in scripts.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -40,11 +39,11 @@ from dexray.actors.hardware.piano_messages import (
 from dexray.actors.hardware.piano_physics import TICKS_PER_STEP, PianoGap
 from dexray.actors.hardware.piano_plant import PianoPlantNode, PlantConfig
 from dexray.actors.hardware.piano_safety import PianoSafetyNode, SafetyConfig
+from dexray.actors.hardware.rig_common import RigProcesses
 from dexray.assets.piano.keyboard import MIDI_LOW, NUM_KEYS
 from dexray.assets.piano.songs import Song, wrist_path
-from dexray.cluster.bus import Hub, Inbox, Outbox, open_session
+from dexray.cluster.bus import Outbox
 from dexray.cluster.errors import UserError
-from dexray.cluster.recorder import McapRecorder
 
 
 class RigStopped(UserError):
@@ -99,8 +98,8 @@ def _initial_fingers(song: Song, scene) -> np.ndarray:
     return scene.finger_nominal.copy()
 
 
-class PianoRig:
-    """The rig's processes and the operator's session (module doc)."""
+class PianoRig(RigProcesses):
+    """The rig's processes and the operator's session (module doc; lifecycle: `RigProcesses`)."""
 
     def __init__(
         self,
@@ -109,94 +108,41 @@ class PianoRig:
         record: str | Path | None = None,
         budget: int | None = None,
     ):
+        super().__init__(record)
         self.gap, self.config = gap or PianoGap(), config
-        self.record = Path(record) if record is not None else None
-        if self.record is not None and self.record.is_dir():
-            raise UserError(f"record path {self.record} is a directory; give a file name such as rig.mcap")
         self.budget = budget
         self.steps = 0
         self.episodes = 0
-        self._hub = None
-        self._nodes: list[NodeProcess] = []
-        self._session = None
-        self._recorder = None
 
     # --- lifecycle ---------------------------------------------------------------------------------
-
-    def __enter__(self) -> PianoRig:
-        return self.start()
-
-    def __exit__(self, exc_type, *_exc) -> None:
-        self.close(keep_recording=exc_type is None or issubclass(exc_type, UserError))
 
     def start(self) -> PianoRig:
         from dexray.assets.piano.scene import build_scene
 
-        cfg = self.config
-        self.keys = PianoKeys(cfg.rig)
+        self.keys = PianoKeys(self.config.rig)
         self.scene = build_scene(self.gap.scene_params())
-        self._hub = Hub().start()
-        try:
-            self._session = open_session(self._hub.endpoint)
-            self._cond = threading.Condition()
-            self._state: JointState | None = None
-            self._midi: deque = deque()
-            self._midi_last_seq = -1
-            self._status: SafetyStatus | None = None
-            self._state_in = Inbox(JointState.codec, self._on_state).subscribe(
-                self._session, self.keys.joint_state
-            )
-            self._midi_in = Inbox(MidiEvent.codec, self._on_midi).subscribe(self._session, self.keys.midi)
-            self._status_in = Inbox(SafetyStatus.codec, self._on_status).subscribe(
-                self._session, self.keys.safety_status
-            )
-            self._target_out = Outbox(
-                self._session, self.keys.target, PolicyTarget.codec, realtime=True, block=True
-            )
-            self._control_out = Outbox(self._session, self.keys.control, RigControl.codec, block=True)
-            if self.record is not None:
-                self._recorder = McapRecorder(self._session, cfg.rig, self.record)
-            plant_cfg = PlantConfig(**{**vars(cfg.plant), "rig": cfg.rig})
-            safety_cfg = SafetyConfig(**{**vars(cfg.safety), "rig": cfg.rig})
-            self._nodes = [
-                NodeProcess(PianoPlantNode(plant_cfg, self.gap), self._hub.endpoint, "piano-plant"),
-                NodeProcess(PianoSafetyNode(safety_cfg), self._hub.endpoint, "piano-safety"),
-            ]
-            for n in self._nodes:
-                n.start()
-            for n in self._nodes:
-                n.wait_ready(60.0)
-            time.sleep(0.3)  # subscriptions reach the hub before the first message
-            for n in self._nodes:
-                n.go()
-        except BaseException:
-            self.close(keep_recording=False)
-            raise
+        self._launch(self.config.rig, ready_timeout_s=60.0)
         return self
 
-    def close(self, keep_recording: bool = True) -> dict:
-        stats = {}
-        for n in self._nodes:
-            try:
-                stats[n.name] = n.stop()
-            except RuntimeError:
-                n.kill()
-        self._nodes = []
-        if self._recorder is not None:
-            time.sleep(0.1)
-            self.recorder_stats = self._recorder.stats()
-            self._recorder.close(keep=keep_recording)
-            self._recorder = None
-        if self._session is not None:
-            for inbox in (self._state_in, self._midi_in, self._status_in):
-                inbox.close()
-            self._session.close()
-            self._session = None
-        if self._hub is not None:
-            self._hub.close()
-            self._hub = None
-        self.node_stats = stats
-        return stats
+    def _connect(self, session) -> None:
+        self._state: JointState | None = None
+        self._midi: deque = deque()
+        self._midi_last_seq = -1
+        self._status: SafetyStatus | None = None
+        self._inbox(JointState.codec, self._on_state, self.keys.joint_state)
+        self._inbox(MidiEvent.codec, self._on_midi, self.keys.midi)
+        self._inbox(SafetyStatus.codec, self._on_status, self.keys.safety_status)
+        self._target_out = Outbox(session, self.keys.target, PolicyTarget.codec, realtime=True, block=True)
+        self._control_out = Outbox(session, self.keys.control, RigControl.codec, block=True)
+
+    def _make_nodes(self, endpoint: str) -> list[NodeProcess]:
+        cfg = self.config
+        plant_cfg = PlantConfig(**{**vars(cfg.plant), "rig": cfg.rig})
+        safety_cfg = SafetyConfig(**{**vars(cfg.safety), "rig": cfg.rig})
+        return [
+            NodeProcess(PianoPlantNode(plant_cfg, self.gap), endpoint, "piano-plant"),
+            NodeProcess(PianoSafetyNode(safety_cfg), endpoint, "piano-safety"),
+        ]
 
     def inject(self, command: str) -> None:
         """Send an operator request to the nodes ('mute_midi': the keyboard falls silent, for tests)."""
