@@ -154,12 +154,14 @@ def quickstart(
     train_steps: int = typer.Option(30_000, "--train-steps", help="Env steps of the short training."),
     address: str = ADDRESS,
     piano: bool = typer.Option(True, "--piano/--no-piano", help="Also run the piano rig segment (~1 min)."),
+    g1: bool = typer.Option(True, "--g1/--no-g1", help="Also run the G1 rig segment (~1 min)."),
 ) -> None:
     """The main job: short TQC training, the shipped pendubot policy on the Zenoh rig, MCAP, plots, report;
-    then the shipped piano trajectory on the piano rig with Stage 1 refinement."""
+    then the shipped piano trajectory on the piano rig with Stage 1 refinement, and the shipped G1 teacher
+    through a place–pick cycle on the G1 rig."""
     from dexray.cluster.quickstart import quickstart as run_quickstart
 
-    run_quickstart(str(run_root), train_steps, address, piano=piano)
+    run_quickstart(str(run_root), train_steps, address, piano=piano, g1=g1)
 
 
 def main() -> None:

@@ -3,7 +3,8 @@
 1. starts (or joins) a Ray cluster, 2. trains TQC briefly with rollout workers and a progress bar,
 3. runs the shipped policy through the rig scenario on the Zenoh bus, recording every channel to
 MCAP, 4. writes plots and a report, 5. plays the shipped piano trajectory on the piano rig and refines
-it (about a minute; ``piano=False`` skips it), and prints where everything is.
+it (about a minute; ``piano=False`` skips it), 6. runs the shipped G1 teacher through a place–pick cycle
+on the G1 rig (about a minute; ``g1=False`` skips it), and prints where everything is.
 """
 
 from __future__ import annotations
@@ -18,7 +19,11 @@ SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "pendubo
 
 
 def quickstart(
-    run_root: str = "runs", train_steps: int = 30_000, address: str | None = None, piano: bool = True
+    run_root: str = "runs",
+    train_steps: int = 30_000,
+    address: str | None = None,
+    piano: bool = True,
+    g1: bool = True,
 ) -> Path:
     import ray
 
@@ -36,18 +41,18 @@ def quickstart(
     conn = connect(address)
     resources = ray.cluster_resources()
     print(
-        f"[1/5] Ray cluster at {conn.address} ({'embedded' if conn.embedded else 'existing'}): "
+        f"[1/6] Ray cluster at {conn.address} ({'embedded' if conn.embedded else 'existing'}): "
         f"{resources.get('CPU', 0):g} CPUs"
     )
 
-    print(f"[2/5] a short TQC training ({train_steps} env steps; the shipped policy took far more)")
+    print(f"[2/6] a short TQC training ({train_steps} env steps; the shipped policy took far more)")
     cfg = PendubotTrainConfig(name="quickstart")
     cfg.train.total_env_steps = train_steps
     cfg.train.warmup_env_steps = min(cfg.train.warmup_env_steps, train_steps // 3)
     cfg.train.eval_every_steps = max(train_steps // 3, 1)
     run, short_policy = train(cfg, run_root=run_root, command="dexray quickstart")
 
-    print(f"[3/5] the shipped policy on the simulated rig over Zenoh ({SHIPPED.name}, 23 s of rig time)")
+    print(f"[3/6] the shipped policy on the simulated rig over Zenoh ({SHIPPED.name}, 23 s of rig time)")
     shipped = PolicyBundle.load(SHIPPED)
     record = run.recordings_dir / "hil.mcap"
     metrics = run_hil_scenario(str(SHIPPED), record=record)
@@ -64,7 +69,7 @@ def quickstart(
     }
     atomic_write_text(run.path / "hil.json", metrics_json(metrics) + "\n")
 
-    print("[4/5] plots and report")
+    print("[4/6] plots and report")
     plot_hil_recording(record, run.plots_dir / "hil_traces.png")
     plot_evaluation_traces(shipped.controller(), run.plots_dir / "shipped_eval_traces.png")
     sim = evaluate_accel(shipped.controller())
@@ -86,8 +91,14 @@ def quickstart(
     if piano:
         from dexray.cluster.piano_quickstart import piano_segment
 
-        print("[5/5] piano: the shipped Twinkle trajectory on the simulated piano rig, then refinement")
+        print("[5/6] piano: the shipped Twinkle trajectory on the simulated piano rig, then refinement")
         piano_run = piano_segment(run_root)
+    g1_run = None
+    if g1:
+        from dexray.cluster.g1_quickstart import g1_segment
+
+        print("[6/6] G1: the shipped teacher through a place–pick cycle on the simulated G1 rig")
+        g1_run = g1_segment(run_root)
     print(f"\ndone in {time.monotonic() - start:.0f} s. Everything is in {run.path}:")
     for path in (
         run.report_path,
@@ -99,4 +110,6 @@ def quickstart(
         print(f"  {path}")
     if piano_run is not None:
         print(f"  {piano_run} (piano: report.md, plots/raster_twinkle.png, recordings/stage1.mcap)")
+    if g1_run is not None:
+        print(f"  {g1_run} (G1: report.md, hil.json, plots/student_views.png, recordings/rig.mcap)")
     return run.path
