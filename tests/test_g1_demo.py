@@ -6,7 +6,7 @@ episodes the clean demonstrator completes nearly all its cycles."""
 import numpy as np
 import pytest
 
-from dexray.actors.envs.g1_demo import ScriptedDemonstrator, _lowest_point
+from dexray.actors.envs.g1_demo import ScriptedDemonstrator, _lowest_point, _tipping_angle
 from dexray.actors.envs.g1_placepick import G1PlacePickEnv
 from dexray.actors.envs.g1_task import TURN
 
@@ -39,6 +39,25 @@ def test_a_tilted_tall_prism_is_placed_standing():
     prism = env.slots.index("tall_prism")
     assert prism in env.task.occupant[1]  # placed on table b
     assert env.data.xmat[env.slot_bodies[prism]].reshape(3, 3)[2, 2] > np.cos(0.1)  # standing
+
+
+def test_a_pinched_box_is_set_down_within_its_tipping_angle():
+    """Seed 10009: the box swung ~28° in its fingertip pinch; stood up by a 28° wrist pitch, it turned back
+    square to the palm on the tray, past its 31° tipping angle, and lay on its side (place timed out)."""
+    env, metrics = _run(10009, 1, seconds=30.0)
+    assert metrics["cycles"] == 1, metrics
+    box = env.slots.index("box")
+    assert box in env.task.occupant[1]  # placed on table b
+    assert env.data.xmat[env.slot_bodies[box]].reshape(3, 3)[2, 2] > np.cos(0.1)  # standing
+
+
+def test_only_pinched_objects_get_the_tipping_angle_bounds():
+    demo = ScriptedDemonstrator()
+    tip = _tipping_angle("box")
+    assert abs(tip - np.arctan2(0.03, 0.05)) < 1e-9
+    assert demo._tilt_limits("box") == (0.5 * tip, 0.75 * tip)
+    for name in ("tall_prism", "cylinder", "bottle", "spray_can", "hex_prism"):
+        assert demo._tilt_limits(name) == (demo.max_tilt_fix, demo.tilt_gate), name
 
 
 def test_the_lowest_point_of_a_standing_object_is_the_table_top():

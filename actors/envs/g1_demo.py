@@ -21,6 +21,14 @@ stood back up before placing by a wrist correction measured from the object's ti
 tilted object waits above its target until upright, and the hand opens once the object's lowest point
 touches down (pressing on an object resting on an edge tips it over). A palm goal out of reach gives up
 orientation before position, and a palm blocked for `max_stall` seconds has its goal re-seated.
+
+An object wider across the grasp than the hand closes around (the 8 cm box) is held in a two-fingertip
+pinch, a hinge: it swings ~28° about the palm normal as the palm unrolls, and the pinch creeps open over
+seconds. Stood fully upright by a 28° wrist pitch, it landed flat, but once the surface carried it the
+fingers turned it square to the palm again, past its 31° tipping angle, and it toppled (traced: seeds
+10007, 10009; 7 of 46 box-episode cycles failed over seeds 10000-10029). For such objects the wrist's pitch
+is held to half the tipping angle and lowering starts below three quarters of it (`_tilt_limits`): the box
+lands and is turned within it, and settles, before the pinch opens.
 """
 
 from __future__ import annotations
@@ -78,7 +86,9 @@ class ScriptedDemonstrator:
         max_tilt_fix: float = 0.5,
         tilt_gate: float = 0.15,
         max_stall: float = 1.0,
+        pinch_width: float = 0.075,
     ):
+        self.pinch_width = pinch_width  # m: objects wider across the grasp are held in a fingertip pinch
         self.carry_roll, self.unroll_distance = carry_roll, unroll_distance
         self.stand_up, self.max_tilt_fix, self.tilt_gate = stand_up, max_tilt_fix, tilt_gate
         self.max_stall = max_stall
@@ -149,8 +159,20 @@ class ScriptedDemonstrator:
         want[2] = 0.0  # tilt only: the palm's yaw stays the heading's
         self.tilt_fix = self.tilt_fix + 0.5 * (want - self.tilt_fix)
         n = float(np.linalg.norm(self.tilt_fix))
-        if n > self.max_tilt_fix:
-            self.tilt_fix *= self.max_tilt_fix / n
+        cap, _ = self._tilt_limits(env.slots[t.held])
+        if n > cap:
+            self.tilt_fix *= cap / n
+
+    def _tilt_limits(self, name: str) -> tuple[float, float]:
+        """(wrist tilt correction bound, tilt a lowered object may have) for a held object.
+
+        A pinched object (wider than `pinch_width` across the grasp) turns square to the palm once set
+        down, so the palm's own tilt must be one it stands at: half its tipping angle. It is lowered once
+        below three quarters of it (held in the hand until turned): waiting longer, the pinch creeps open."""
+        if 2.0 * _grasp_radius(name) <= self.pinch_width:
+            return self.max_tilt_fix, self.tilt_gate
+        tip = _tipping_angle(name)
+        return min(self.max_tilt_fix, 0.5 * tip), max(self.tilt_gate, 0.75 * tip)
 
     def _set_phase(self, phase: str) -> None:
         if phase != self.phase:
@@ -246,7 +268,8 @@ class ScriptedDemonstrator:
                 self._set_phase("lower")
                 aim = tg["place"] - _rot_z(yaw) @ self._held_offset(env) + np.array([0.0, 0.0, -0.01])
                 up = env.data.xmat[env.slot_bodies[t.held]].reshape(3, 3)[2, 2]
-                level = env.slot_sphere[t.held] or math.acos(min(1.0, up)) < self.tilt_gate
+                gate = self._tilt_limits(env.slots[t.held])[1]
+                level = env.slot_sphere[t.held] or math.acos(min(1.0, up)) < gate
                 if level or self.phase_time > 2.0:  # a tilted object waits until the hand has stood it up
                     self._move_goal(aim, self.slow_speed, dt)
                 # landed: centre at its resting height, or (tilted, centre high) the lowest corner on the
@@ -329,9 +352,13 @@ class ScriptedDemonstrator:
         if self.phase == "clear":  # palm off the table, in front of its edge, above the top
             origin = env.layout.frames[t.table][0]
             local = heading.T @ (self.goal - origin)
-            local[0], local[2] = min(local[0], -0.06), max(local[2], 0.10)  # fingertips off the edge too
+            low = 0.10 - (heading.T @ (self.palm - origin))[2]
+            if low > 0.0:  # straight up first: backing off low, the palm dragged a tray by its rim
+                local[2] += low
+            else:
+                local[0], local[2] = min(local[0], -0.06), max(local[2], 0.10)  # fingertips off the edge too
             edge = origin + heading @ local
-            if self._move_goal(edge, self.palm_speed, dt) or self.phase_time > 1.5:
+            if (self._move_goal(edge, self.palm_speed, dt) and low <= 0.0) or self.phase_time > 1.5:
                 self._set_phase("step")
         elif self.phase == "step":
             base = self._drive(env, stand_xy, stand_yaw, deadband=0.02)
@@ -377,6 +404,14 @@ def _lowest_point(env, slot: int) -> float:
         centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
         low = min(low, float(d.geom_xpos[g, 2] + r[2] @ centre - np.abs(r[2]) @ half))
     return low
+
+
+def _tipping_angle(name: str) -> float:
+    """Tilt at which an upright object's centre passes over its base edge (its main part, centred)."""
+    part = max(object_spec(name).parts, key=lambda p: p.mass)
+    if part.gtype == mujoco.mjtGeom.mjGEOM_BOX:
+        return math.atan2(min(part.size[0], part.size[1]), part.size[2])
+    return math.atan2(part.size[0], part.size[1])
 
 
 def _grasp_radius(name: str) -> float:
