@@ -22,7 +22,7 @@ def plot_student_views(path: Path, seed: int = 0) -> Path:
     import matplotlib.pyplot as plt
 
     from dexray.actors.envs.g1_vision import G1VisionEnv, VisionConfig
-    from dexray.cluster.rundir import atomic_path
+    from dexray.cluster.plots import save_figure
 
     looks = [("randomisation off", "off", seed)]
     looks += [(f"training draw {k + 1}", "full", seed + k) for k in range(3)]
@@ -36,11 +36,7 @@ def plot_student_views(path: Path, seed: int = 0) -> Path:
         ax.set_title(title, fontsize=9)
         ax.axis("off")
     fig.suptitle("G1 head camera, 96 × 96 (the student trains at 64 × 64)", fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def g1_segment(run_root: str = "runs", cycles: int = 1, seed: int = 0) -> Path:

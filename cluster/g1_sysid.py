@@ -428,37 +428,31 @@ def plot_fit(record: Record, result: FitResult, out_png: str | Path, side: str =
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dexray.cluster.rundir import atomic_path
+    from dexray.cluster.plots import save_figure
 
     cols = [SIDES.index(side) * len(ROLES) + i for i in range(len(ROLES))]
     n_trials = len(record.fixtures)
     fig, axes = plt.subplots(len(cols), n_trials, figsize=(5.0 * n_trials, 1.6 * len(cols)), squeeze=False)
-    try:
-        for t, fixture in enumerate(record.fixtures):
-            time_s = np.arange(len(record.q[t])) * record.dt
-            for row, c in enumerate(cols):
-                ax = axes[row, t]
-                ax.plot(time_s, record.targets[t][:, c], color="0.75", lw=0.8, label="target")
-                ax.plot(time_s, record.q[t][:, c], color="k", lw=1.6, label="recorded")
-                ax.plot(time_s, result.before[t][:, c], color="tab:red", lw=1.0, ls="--", label="before fit")
-                ax.plot(time_s, result.after[t][:, c], color="tab:blue", lw=1.0, label="after fit")
-                ax.set_ylabel(ROLES[row], fontsize=8)
-                ax.tick_params(labelsize=7)
-                ax.grid(alpha=0.3)
-                if row == 0:
-                    ax.set_title(f"{side} hand, fixture '{fixture}' (rad)", fontsize=9)
-            axes[-1, t].set_xlabel("time (s)")
-        axes[0, 0].legend(fontsize=7, loc="upper right", ncol=2)
-        fig.suptitle(
-            f"finger SysID: RMSE {result.rmse_before:.4f} rad before, {result.rmse_after:.4f} rad after",
-            fontsize=10,
-        )
-        fig.tight_layout()
-        with atomic_path(out_png) as tmp:
-            fig.savefig(tmp, format="png", dpi=100)
-    finally:
-        plt.close(fig)
-    return Path(out_png)
+    for t, fixture in enumerate(record.fixtures):
+        time_s = np.arange(len(record.q[t])) * record.dt
+        for row, c in enumerate(cols):
+            ax = axes[row, t]
+            ax.plot(time_s, record.targets[t][:, c], color="0.75", lw=0.8, label="target")
+            ax.plot(time_s, record.q[t][:, c], color="k", lw=1.6, label="recorded")
+            ax.plot(time_s, result.before[t][:, c], color="tab:red", lw=1.0, ls="--", label="before fit")
+            ax.plot(time_s, result.after[t][:, c], color="tab:blue", lw=1.0, label="after fit")
+            ax.set_ylabel(ROLES[row], fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+            if row == 0:
+                ax.set_title(f"{side} hand, fixture '{fixture}' (rad)", fontsize=9)
+        axes[-1, t].set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=7, loc="upper right", ncol=2)
+    fig.suptitle(
+        f"finger SysID: RMSE {result.rmse_before:.4f} rad before, {result.rmse_after:.4f} rad after",
+        fontsize=10,
+    )
+    return save_figure(fig, out_png, dpi=100)
 
 
 def run_sysid(

@@ -13,6 +13,20 @@ from dexray.cluster.metrics import read_metrics_csv
 from dexray.cluster.rundir import atomic_path
 
 
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Lay out, write `fig` as a PNG atomically (never half a file) and close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    try:
+        fig.tight_layout()
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=dpi)
+    finally:
+        plt.close(fig)
+    return path
+
+
 def plot_learning_curves(
     metrics_csv: str | Path, out_png: str | Path, keys: Sequence[str], x: str = "step"
 ) -> Path:
@@ -36,19 +50,12 @@ def plot_learning_curves(
     ncols = min(len(keys), 3)
     nrows = math.ceil(len(keys) / ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(4.2 * ncols, 3.2 * nrows), squeeze=False)
-    try:
-        for ax, key in zip(axes.flat, keys):
-            ok = np.isfinite(cols[key]) & np.isfinite(cols[x])
-            ax.plot(cols[x][ok], cols[key][ok], lw=1.4)
-            ax.set_title(key, fontsize=10)
-            ax.set_xlabel(x)
-            ax.grid(alpha=0.3)
-        for ax in list(axes.flat)[len(keys) :]:
-            ax.set_visible(False)
-        fig.tight_layout()
-        out_png = Path(out_png)
-        with atomic_path(out_png) as tmp:
-            fig.savefig(tmp, format="png", dpi=110)
-    finally:
-        plt.close(fig)
-    return out_png
+    for ax, key in zip(axes.flat, keys):
+        ok = np.isfinite(cols[key]) & np.isfinite(cols[x])
+        ax.plot(cols[x][ok], cols[key][ok], lw=1.4)
+        ax.set_title(key, fontsize=10)
+        ax.set_xlabel(x)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(keys) :]:
+        ax.set_visible(False)
+    return save_figure(fig, out_png)

@@ -352,23 +352,17 @@ def loss_plot(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dexray.cluster.rundir import atomic_path
+    from dexray.cluster.plots import save_figure
 
     fig, ax = plt.subplots(figsize=(4.2, 3.0))
-    try:
-        ax.plot([c[0] for c in curve], [c[1] for c in curve], lw=1.4, marker=".", label="train (epoch mean)")
-        ax.plot([0, curve[-1][0]], list(held), "s", color="C3", label="held-out episodes")
-        ax.legend(fontsize=8)
-        ax.set_xlabel("update")
-        ax.set_ylabel("NT-Xent loss")
-        ax.set_title(title, fontsize=9)
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=100)
-    finally:
-        plt.close(fig)
-    return Path(path)
+    ax.plot([c[0] for c in curve], [c[1] for c in curve], lw=1.4, marker=".", label="train (epoch mean)")
+    ax.plot([0, curve[-1][0]], list(held), "s", color="C3", label="held-out episodes")
+    ax.legend(fontsize=8)
+    ax.set_xlabel("update")
+    ax.set_ylabel("NT-Xent loss")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path, dpi=100)
 
 
 def run_pretraining(

@@ -74,7 +74,7 @@ def test_fresh_start_puts_three_objects_on_the_spots_and_starts_walking(env):
             if k >= 0:  # resting upright on its spot after settling
                 want = env.layout.spot_world(table, spot, env.slot_base[k])
                 assert np.linalg.norm(env.object_pos(k) - want) < 0.01
-    obs = env._observe()
+    obs = env.observe()
     assert obs[L.teacher_slices()["stage"]].tolist() == [1, 0, 0, 0, 0]
 
 

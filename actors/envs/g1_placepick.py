@@ -656,8 +656,6 @@ class G1PlacePickEnv(gym.Env):
             return np.concatenate([p, q])
         return {"proprio": p, "privileged": q}
 
-    _observe = observe  # the name older callers use
-
     # -- rendering --------------------------------------------------------------------------------
     def render(self):
         if self.render_mode != "rgb_array":
