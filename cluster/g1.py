@@ -250,38 +250,109 @@ def _policy_meta(cfg: TeacherTrainConfig, command: str, extra: dict | None = Non
 # Evaluation
 
 
-def evaluate_teacher(
-    act, episodes: int = 4, max_cycles: int = 3, seed: int = 10_000, env_kwargs: dict | None = None
-) -> dict:
-    """Deterministic episodes from fresh starts: cycle success, consecutive cycles, cycle time.
+class TeacherEpisodes:
+    """One env and one controller, episodes by seed: what the serial evaluation runs, and what each Ray
+    actor of a parallel one is (`evaluate_teacher(workers=N)`); the same seed gives the same episode on both.
 
-    `act` maps a teacher observation to an action (a `TeacherPolicy.act`), or is the string
-    ``"scripted"`` for the scripted demonstrator.
+    `act` maps a teacher observation to an action (a `TeacherPolicy.act`), or is the string ``"scripted"``
+    for the scripted demonstrator.
     """
-    from dexray.actors.envs.g1_demo import ScriptedDemonstrator
-    from dexray.actors.envs.g1_placepick import G1PlacePickEnv
 
-    kwargs = {
-        **(env_kwargs or {}),
-        "max_cycles": max_cycles,
-        "rsi_path": None,
-        "max_seconds": 30.0 * (max_cycles + 1),
-    }
-    kwargs.pop("rsi_fraction", None)
-    env = G1PlacePickEnv(**kwargs)
-    demo = ScriptedDemonstrator() if act == "scripted" else None
-    rows = []
-    for k in range(episodes):
-        obs, _ = env.reset(seed=seed + k)
-        if demo is not None:
-            demo.reset(env)
+    def __init__(self, act, max_cycles: int = 3, env_kwargs: dict | None = None):
+        from dexray.actors.envs.g1_demo import ScriptedDemonstrator
+        from dexray.actors.envs.g1_placepick import G1PlacePickEnv
+
+        kwargs = {**(env_kwargs or {}), "max_cycles": max_cycles, "rsi_path": None}
+        kwargs["max_seconds"] = 30.0 * (max_cycles + 1)
+        kwargs.pop("rsi_fraction", None)
+        self.env = G1PlacePickEnv(**kwargs)
+        self.act = act
+        self.demo = ScriptedDemonstrator() if act == "scripted" else None
+
+    def run(self, seed: int) -> tuple[dict, dict]:
+        """One deterministic fresh-start episode: (the env's episode metrics, a row naming what happened)."""
+        from dexray.actors.envs.g1_placepick import FAILURES
+
+        obs, _ = self.env.reset(seed=seed)
+        if self.demo is not None:
+            self.demo.reset(self.env)
         while True:
-            a = demo(env) if demo is not None else act(obs)
-            obs, _, term, trunc, info = env.step(a)
+            a = self.demo(self.env) if self.demo is not None else self.act(obs)
+            obs, _, term, trunc, info = self.env.step(a)
             if term or trunc:
-                rows.append(info["metrics"])
                 break
-    return summarize_episodes(rows)
+        m = info["metrics"]
+        failure = FAILURES[int(m["failure"]) - 1] if m["failure"] else None
+        row = {"seed": seed, "objects": list(self.env.slots), "cycles": int(m["cycles"]), "failure": failure}
+        return m, row
+
+
+def evaluate_teacher(
+    act,
+    episodes: int = 4,
+    max_cycles: int = 3,
+    seed: int = 10_000,
+    env_kwargs: dict | None = None,
+    per_episode: bool = False,
+    workers: int = 1,
+) -> dict:
+    """Deterministic episodes from fresh starts (seeds seed … seed + episodes − 1): cycle success,
+    consecutive cycles, cycle time, and how many episodes failed for each reason.
+
+    ``per_episode`` adds one row per episode (seed, its three objects, cycles, why it failed): what a
+    failure analysis starts from. ``workers > 1`` spreads the episodes over that many Ray actors of the
+    connected cluster (the embedded one if none is), with the same result as one process.
+    """
+    from dexray.actors.envs.g1_placepick import FAILURES
+    from dexray.cluster.progress import progress
+
+    seeds = [seed + k for k in range(episodes)]
+    with progress(episodes, "G1 teacher evaluation") as bar:
+        if workers > 1:
+            results = _evaluate_on_actors(act, seeds, max_cycles, env_kwargs, workers, bar)
+        else:
+            runner = TeacherEpisodes(act, max_cycles, env_kwargs)
+            results = []
+            for s in seeds:
+                results.append(runner.run(s))
+                bar.advance(1, cycles=int(sum(m["cycles"] for m, _ in results)))
+    out = summarize_episodes([m for m, _ in results])
+    rows = [row for _, row in results]
+    out["failures"] = {name: sum(r["failure"] == name for r in rows) for name in FAILURES}
+    if per_episode:
+        out["per_episode"] = rows
+    return out
+
+
+def _evaluate_on_actors(act, seeds, max_cycles, env_kwargs, workers: int, bar) -> list[tuple[dict, dict]]:
+    """Hand each free actor the next seed; results come back in seed order whichever actor ran them."""
+    import ray
+
+    from dexray.cluster.runtime import Demand, check_fits, connect
+
+    connect()
+    workers = min(workers, len(seeds))
+    check_fits([Demand("teacher evaluation worker", {"CPU": 1.0}, workers)])
+    Remote = ray.remote(num_cpus=1)(TeacherEpisodes)
+    actors = [Remote.remote(act, max_cycles, env_kwargs) for _ in range(workers)]
+    todo, pending, done = list(seeds), {}, {}
+    try:
+        for a in actors:
+            if todo:
+                s = todo.pop(0)
+                pending[a.run.remote(s)] = (a, s)
+        while pending:
+            [ref], _ = ray.wait(list(pending))
+            a, s = pending.pop(ref)
+            done[s] = ray.get(ref)
+            bar.advance(1, cycles=int(sum(m["cycles"] for m, _ in done.values())))
+            if todo:
+                nxt = todo.pop(0)
+                pending[a.run.remote(nxt)] = (a, nxt)
+    finally:
+        for a in actors:
+            ray.kill(a)
+    return [done[s] for s in seeds]
 
 
 def summarize_episodes(rows: list[dict]) -> dict:

@@ -137,14 +137,27 @@ def eval_cmd(
     episodes: int = typer.Option(10, "--episodes", help="Fresh-start episodes."),
     cycles: int = typer.Option(3, "--cycles", help="Cycles per episode (one long episode: e.g. 20)."),
     seed: int = typer.Option(10_000, "--seed"),
-    json_out: Path = typer.Option(None, "--json", help="Write the metrics here as JSON."),
+    json_out: Path = typer.Option(
+        None, "--json", help="Write the metrics, with one row per episode, here as JSON."
+    ),
+    workers: int = typer.Option(
+        1, "--workers", help="Ray actors running episodes side by side (1: this process, no Ray)."
+    ),
+    address: str = typer.Option(None, "--address", help="Ray cluster; default RAY_ADDRESS, else embedded."),
 ) -> None:
-    """Deterministic fresh-start episodes: cycle success, consecutive cycles, cycle time."""
+    """Deterministic fresh-start episodes: cycle success, consecutive cycles, cycle time, failures."""
     from dexray.cluster.g1 import TeacherPolicy, evaluate_teacher
     from dexray.cluster.rundir import atomic_write_text
 
+    if episodes < 1 or cycles < 1 or workers < 1:
+        raise UserError("--episodes, --cycles and --workers must be at least 1")
     act = "scripted" if policy == "scripted" else TeacherPolicy.load(policy).act
-    text = json.dumps(evaluate_teacher(act, episodes, cycles, seed=seed), indent=2, default=float)
+    if workers > 1:
+        from dexray.cluster.runtime import connect
+
+        connect(address)
+    result = evaluate_teacher(act, episodes, cycles, seed=seed, per_episode=True, workers=workers)
+    text = json.dumps(result, indent=2, default=float)
     if json_out is not None:
         atomic_write_text(json_out, text + "\n")
     print(text)

@@ -6,6 +6,7 @@ from dexray.actors.envs import g1_obs as L
 from dexray.cluster.g1 import TeacherPolicy, evaluate_teacher
 
 SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "g1_teacher_bc.npz"
+SEED_10032_OBJECTS = ["bottle", "spray_can", "can"]
 
 
 def test_layout_and_provenance():
@@ -17,6 +18,22 @@ def test_layout_and_provenance():
 
 def test_completes_a_cycle_from_a_fresh_start():
     """Seed 10032 (bottle, spray can, can): measured 3 of 3 cycles in the 60-episode evaluation."""
-    stats = evaluate_teacher(TeacherPolicy.load(SHIPPED).act, episodes=1, max_cycles=1, seed=10032)
+    stats = evaluate_teacher(
+        TeacherPolicy.load(SHIPPED).act, episodes=1, max_cycles=1, seed=10032, per_episode=True
+    )
     assert stats["cycles"] == 1.0 and stats["bootstrap_failures"] == 0.0, stats
+    assert stats["per_episode"] == [
+        {"seed": 10032, "objects": SEED_10032_OBJECTS, "cycles": 1, "failure": None}
+    ]
+    assert sum(stats["failures"].values()) == 0
     assert 10.0 < stats["cycle_time_s"] < 30.0, stats  # the 60 episodes: 17–19 s per cycle
+
+
+def test_ray_actors_evaluate_the_same_episodes_as_one_process():
+    """Two actors on the embedded cluster, episodes handed out as actors free up: rows in seed order,
+    the same as in one process."""
+    act = TeacherPolicy.load(SHIPPED).act
+    serial = evaluate_teacher(act, episodes=2, max_cycles=1, seed=10032, per_episode=True)
+    parallel = evaluate_teacher(act, episodes=2, max_cycles=1, seed=10032, per_episode=True, workers=2)
+    assert parallel == serial
+    assert [r["seed"] for r in parallel["per_episode"]] == [10032, 10033]
