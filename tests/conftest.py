@@ -1,8 +1,13 @@
 """Shared test hygiene."""
 
+import os
 import sys
 
 import pytest
+
+# MuJoCo's offscreen renderer on a machine without a display (as `make test` exports it): a bare `pytest`
+# must pick the same backend before any test imports mujoco.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 @pytest.fixture(autouse=True, scope="module")

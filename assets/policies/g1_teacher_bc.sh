@@ -1,11 +1,9 @@
 #!/bin/bash
 # Reproduces assets/policies/g1_teacher_bc.npz: behaviour cloning of the scripted demonstrator from
 # 48 DART data chunks (10 fresh-start episodes × 3 cycles each; the demonstrator's clean action is the
-# label, the executed action carries Gaussian noise σ). About 2 h of one core for the data, 25 min for BC.
+# label, the executed action carries Gaussian noise σ). About 50 min of one core for the data, 17 min
+# for BC.
 # usage: assets/policies/g1_teacher_bc.sh DATA_DIR [RUN_ROOT]
-# The shipped file's data came from the demonstrator before its box fix (actors/envs/g1_demo.py as of
-# commit 8769542); `git checkout 8769542 -- actors/envs/g1_demo.py` first reproduces it exactly, while the
-# current demonstrator (box cycles 47/48 instead of 39/46) records better data.
 set -euo pipefail
 data=${1:?usage: g1_teacher_bc.sh DATA_DIR [RUN_ROOT]}
 runs=${2:-runs}
