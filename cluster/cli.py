@@ -6,6 +6,7 @@ RAY_ADDRESS names an existing one, and each is a valid `ray job submit` entrypoi
 
 from __future__ import annotations
 
+import os
 import sys
 from importlib.metadata import version as _dist_version
 from pathlib import Path
@@ -165,7 +166,13 @@ def quickstart(
 
 
 def main() -> None:
-    """Entry point: user mistakes end in one line on stderr and exit status 2."""
+    """Entry point: user mistakes end in one line on stderr and exit status 2.
+
+    Without a display MuJoCo's default GL backend (GLFW) cannot render, so offscreen rendering (the G1
+    head camera, grasp renders) uses EGL unless MUJOCO_GL says otherwise; rigs and Ray workers inherit it.
+    """
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "egl"
     try:
         app()
     except UserError as exc:
