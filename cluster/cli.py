@@ -165,14 +165,17 @@ def quickstart(
     run_quickstart(str(run_root), train_steps, address, piano=piano, g1=g1)
 
 
-def main() -> None:
-    """Entry point: user mistakes end in one line on stderr and exit status 2.
-
-    Without a display MuJoCo's default GL backend (GLFW) cannot render, so offscreen rendering (the G1
+def prefer_egl_without_display() -> None:
+    """Without a display MuJoCo's default GL backend (GLFW) cannot render, so offscreen rendering (the G1
     head camera, grasp renders) uses EGL unless MUJOCO_GL says otherwise; rigs and Ray workers inherit it.
-    """
+    Call before mujoco is imported."""
     if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
         os.environ["MUJOCO_GL"] = "egl"
+
+
+def main() -> None:
+    """Entry point: user mistakes end in one line on stderr and exit status 2."""
+    prefer_egl_without_display()
     try:
         app()
     except UserError as exc:

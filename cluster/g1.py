@@ -336,19 +336,21 @@ def _evaluate_on_actors(act, seeds, max_cycles, env_kwargs, workers: int, bar) -
     Remote = ray.remote(num_cpus=1)(TeacherEpisodes)
     actors = [Remote.remote(act, max_cycles, env_kwargs) for _ in range(workers)]
     todo, pending, done = list(seeds), {}, {}
+
+    def submit(actor) -> None:
+        s = todo.pop(0)
+        pending[actor.run.remote(s)] = (actor, s)
+
     try:
-        for a in actors:
-            if todo:
-                s = todo.pop(0)
-                pending[a.run.remote(s)] = (a, s)
+        for a in actors:  # there are no more actors than seeds
+            submit(a)
         while pending:
             [ref], _ = ray.wait(list(pending))
             a, s = pending.pop(ref)
             done[s] = ray.get(ref)
             bar.advance(1, cycles=int(sum(m["cycles"] for m, _ in done.values())))
             if todo:
-                nxt = todo.pop(0)
-                pending[a.run.remote(nxt)] = (a, nxt)
+                submit(a)
     finally:
         for a in actors:
             ray.kill(a)

@@ -1,13 +1,13 @@
 """Shared test hygiene."""
 
-import os
 import sys
 
 import pytest
 
-# MuJoCo's offscreen renderer on a machine without a display (as `make test` exports it): a bare `pytest`
-# must pick the same backend before any test imports mujoco.
-os.environ.setdefault("MUJOCO_GL", "egl")
+from dexray.cluster.cli import prefer_egl_without_display
+
+# a bare `pytest` picks the backend the CLI (and `make test`) would, before any test imports mujoco
+prefer_egl_without_display()
 
 
 @pytest.fixture(autouse=True, scope="module")

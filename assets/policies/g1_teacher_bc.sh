@@ -3,7 +3,7 @@
 # 64 DART data chunks of 10 fresh-start episodes each (the demonstrator's clean action is the label, the
 # executed action carries Gaussian noise σ): 48 of 3 cycles per episode and 16 of 6, so that the clone also
 # sees the loop's mirrored visits (from the fourth cycle on, each table's free spot is the other side).
-# About 1 h of one core for the data, 30 min for BC.
+# About 1 h of one core for the data, 25 min for BC.
 # usage: assets/policies/g1_teacher_bc.sh DATA_DIR [RUN_ROOT]
 set -euo pipefail
 data=${1:?usage: g1_teacher_bc.sh DATA_DIR [RUN_ROOT]}
