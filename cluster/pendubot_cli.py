@@ -158,6 +158,14 @@ def score(
     velocity_filter: float = typer.Option(
         None, "--velocity-filter", help="Low-pass the measured rates, v̂ ← αv + (1−α)v̂ per call (α)."
     ),
+    lqr_r: float = typer.Option(
+        None, "--lqr-r", help="Hand the catch to the upright LQR with this control weight R (see --lqr-gate)."
+    ),
+    lqr_gate: float = typer.Option(
+        None,
+        "--lqr-gate",
+        help="The LQR takes over below this cost-to-go eᵀSe, hands back above twice it; 0 removes a hold.",
+    ),
     export: Path = typer.Option(
         None, "--export", help="Write the policy with these deployment settings and its scores here."
     ),
@@ -165,7 +173,8 @@ def score(
     """RealAIGym leaderboard criteria, v1/v2 scores and the robustness battery on the C.1 torque plant.
 
     A policy is scored at its bundle's rate and velocity filter unless --control-hz / --velocity-filter
-    say otherwise; --export saves it with the settings that were scored (a deployment, same weights)."""
+    say otherwise; --lqr-r with --lqr-gate hands its catch to the upright LQR (a hold, the SAC-LQR pattern);
+    --export saves it with the settings that were scored (a deployment, same weights)."""
     from dexray.actors.envs.pendubot_leaderboard import (
         HeldController,
         leaderboard,
@@ -177,19 +186,26 @@ def score(
 
     name = "dexray energy+LQR"
     ctrl = _controller(controller, plant="c1-torque")
-    if controller == "energy-lqr" and (control_hz or velocity_filter or export):
-        raise UserError("--control-hz, --velocity-filter and --export apply to a policy bundle")
+    deploying = control_hz or velocity_filter or export or lqr_r is not None or lqr_gate is not None
+    if controller == "energy-lqr" and deploying:
+        raise UserError(
+            "--control-hz, --velocity-filter, --lqr-r, --lqr-gate and --export apply to a policy bundle"
+        )
     if controller != "energy-lqr":
         from dexray.learners.bundle import BundleController
 
         bundle = ctrl.bundle
         if bundle.meta.get("plant") != "c1-torque":
             raise UserError(f"{controller} was trained on plant {bundle.meta.get('plant')!r}, not c1-torque")
-        deployment = _deployment(bundle.meta, control_hz, velocity_filter)
+        deployment = _deployment(bundle.meta, control_hz, velocity_filter, lqr_r, lqr_gate)
         bundle.meta.update(deployment)
+        if bundle.meta.get("lqr_hold", 0) is None:
+            del bundle.meta["lqr_hold"]
         ctrl = BundleController(bundle)
         ctrl = HeldController(ctrl, steps_per_call(bundle.meta["control_hz"]))  # refuses a bad rate
         name = f"dexray {bundle.meta.get('algorithm', 'policy').upper()}"
+        if "lqr_hold" in bundle.meta:
+            name += " + LQR hold"
     result = leaderboard(ctrl, quick=quick, seed=seed)
     text = leaderboard_table(result, name=name)
     print(text)
@@ -214,11 +230,34 @@ def score(
         print(f"policy: {bundle.save(export)}")
 
 
-def _deployment(meta: dict, control_hz: int | None, velocity_filter: float | None) -> dict:
-    """The rate and velocity filter a bundle is called with; a new rate keeps the trained one on record."""
+def _deployment(
+    meta: dict,
+    control_hz: int | None,
+    velocity_filter: float | None,
+    lqr_r: float | None = None,
+    lqr_gate: float | None = None,
+) -> dict:
+    """The rate, velocity filter and LQR hold a bundle is called with; a new rate keeps the trained one
+    on record, and a hold is designed at the rate the bundle is called at."""
+    from dexray.actors.envs.pendubot_leaderboard import DT, steps_per_call
+
     out = {"control_hz": int(control_hz or meta.get("control_hz", 100))}
     if control_hz and "trained_hz" not in meta:
         out["trained_hz"] = int(meta.get("control_hz", 100))
     if velocity_filter is not None:
         out["velocity_filter_alpha"] = float(velocity_filter)
+    held = meta.get("lqr_hold")
+    if lqr_gate == 0:
+        out["lqr_hold"] = None
+    elif lqr_r is not None or lqr_gate is not None or (held and control_hz):
+        if held and lqr_r is None and lqr_gate is None:  # a new rate: the same hold, redesigned for it
+            lqr_r, lqr_gate = held["r"], held["rho_in"]
+        if lqr_r is None or lqr_gate is None:
+            raise UserError("an LQR hold needs both --lqr-r and --lqr-gate")
+        if lqr_r <= 0 or lqr_gate < 0:
+            raise UserError(f"--lqr-r must be > 0 and --lqr-gate >= 0, not {lqr_r} and {lqr_gate}")
+        from dexray.planners.pendubot_control import LQRHold
+
+        dt = steps_per_call(out["control_hz"]) * DT  # refuses a rate that does not divide 500 Hz
+        out["lqr_hold"] = LQRHold.design(lqr_r, lqr_gate, dt=dt).to_meta()
     return out

@@ -139,6 +139,8 @@ class BundleController:
     ``meta['velocity_filter_alpha']`` (a deployment setting) low-passes the measured rates before the
     policy sees them, v̂ ← α·v + (1 − α)·v̂ per call: a policy called faster than it was trained sees the
     sensor noise averaged, as double_pendulum's controllers filter theirs.
+    ``meta['lqr_hold']`` (a deployment setting, ``planners.pendubot_control.LQRHold``) hands the filtered
+    state to the upright LQR inside its gate: the policy swings up, the LQR catches and holds.
     """
 
     def __init__(self, bundle: PolicyBundle):
@@ -154,10 +156,17 @@ class BundleController:
             raise UserError(f"velocity_filter_alpha must lie in (0, 1], not {alpha}")
         self.alpha = None if alpha is None else float(alpha)
         self._rates = None
+        self.hold = None
+        if bundle.meta.get("lqr_hold"):
+            from dexray.planners.pendubot_control import LQRHold
+
+            self.hold = LQRHold.from_meta(bundle.meta["lqr_hold"])
 
     def reset(self, n: int) -> None:
-        """Forget the filtered rates (the MLP itself keeps nothing between calls)."""
+        """Forget the filtered rates and the hold's hand-over state (the MLP keeps nothing between calls)."""
         self._rates = None
+        if self.hold is not None:
+            self.hold.reset(n)
 
     def __call__(self, x: np.ndarray, target: np.ndarray) -> np.ndarray:
         if self.alpha is not None:
@@ -167,4 +176,8 @@ class BundleController:
                 self._rates = v.copy()
             self._rates = self.alpha * v + (1.0 - self.alpha) * self._rates
             x[..., 2:] = self._rates
-        return self.bundle.act(self._observation(x, target))[..., 0]
+        u = self.bundle.act(self._observation(x, target))[..., 0]
+        if self.hold is not None:
+            u = np.reshape(self.hold(x, target, u), np.shape(u))
+            u = np.clip(u, self.bundle.action_low[0], self.bundle.action_high[0])
+        return u

@@ -220,6 +220,57 @@ class EnergyLQRTorque(_EnergyLQR):
         return (m11 - m12**2 / m22) * v + m12 * h2 / m22 - h1
 
 
+class LQRHold:
+    """The upright LQR's catch for another controller, handed over inside its cost-to-go gate.
+
+    A row whose state error e reaches eᵀSe < ``rho_in`` takes u = −K e until eᵀSe exceeds ``rho_out``
+    (hysteresis); the other rows keep the caller's u. This is how the leaderboard's learned entries
+    balance (SAC-LQR hands over at 1.1ρ). A low-gain design (large R) with a wide gate tolerates the
+    robustness battery's 40 ms delay, which a learned balance does not. Designed for the C.1 plant's
+    upright (target 0); rows with another target keep the caller's u.
+    """
+
+    def __init__(self, K, S, rho_in: float, rho_out: float, r: float | None = None):
+        self.K, self.S = np.asarray(K, float).reshape(4), np.asarray(S, float).reshape(4, 4)
+        if not 0.0 < rho_in <= rho_out:
+            raise ValueError(f"LQR gate needs 0 < rho_in <= rho_out, not {rho_in}, {rho_out}")
+        self.rho_in, self.rho_out, self.r = float(rho_in), float(rho_out), r
+        self.balancing = np.zeros(0, dtype=bool)
+
+    @classmethod
+    def design(cls, r: float, rho_in: float, dt: float = 0.002, params: TorqueParams = TorqueParams()):
+        """The baseline's Q, control weight ``r``, designed at the call period ``dt``; leaves at 2·rho_in."""
+        K, S = EnergyLQRTorque(params=params, dt=dt, R=r).lqr(0.0)
+        return cls(K, S, rho_in, 2.0 * rho_in, r=r)
+
+    def to_meta(self) -> dict:
+        return {
+            "K": self.K.tolist(),
+            "S": self.S.tolist(),
+            "rho_in": self.rho_in,
+            "rho_out": self.rho_out,
+            "r": self.r,
+        }
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> LQRHold:
+        return cls(meta["K"], meta["S"], meta["rho_in"], meta["rho_out"], meta.get("r"))
+
+    def reset(self, n: int) -> None:
+        self.balancing = np.zeros(n, dtype=bool)
+
+    def __call__(self, x: np.ndarray, target: np.ndarray, u: np.ndarray) -> np.ndarray:
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        target = np.broadcast_to(np.asarray(target, dtype=float), x.shape[:1])
+        if self.balancing.shape != target.shape:
+            self.reset(len(target))
+        e = state_error(x, target)
+        cost = np.einsum("ni,ij,nj->n", e, self.S, e)
+        inside = np.where(self.balancing, cost < self.rho_out, cost < self.rho_in) & (target == 0.0)
+        self.balancing = inside
+        return np.where(inside, -(e @ self.K), u)
+
+
 def simulate_accel(
     controller,
     x0: np.ndarray,

@@ -124,3 +124,32 @@ def test_lqr_bc_teacher_with_swing_up_targets_the_whole_baseline(plant):
     expected = np.clip(expected, -ctrl.u_max, ctrl.u_max) / ctrl.u_max
     assert inside[:100].all() and not inside[100:].all() and (gate.numpy() == 1.0).all()
     assert np.allclose(action[:, 0].numpy(), expected, atol=1e-4)
+
+
+def test_lqr_hold_hands_over_inside_its_gate_with_hysteresis():
+    """u = −K e once eᵀSe < rho_in, kept until eᵀSe > rho_out; outside it, and for another target, the
+    caller's u."""
+    from dexray.planners.pendubot_control import LQRHold
+
+    hold = LQRHold.design(r=100.0, rho_in=150.0)
+    assert hold.rho_out == 300.0 and hold.r == 100.0
+    np.testing.assert_allclose(hold.K, EnergyLQRTorque(R=100.0).lqr(0.0)[0][0])
+    d = np.array([1.0, -1.0, 0.0, 0.0])  # a lean of link 1 with link 2 upright
+    unit = d @ hold.S @ d
+
+    def at(cost):
+        return np.sqrt(cost / unit) * d
+
+    caller = np.full(1, 9.0)
+    assert hold(at(400.0), 0.0, caller)[0] == 9.0  # far: the caller's
+    u = hold(at(100.0), 0.0, caller)[0]
+    np.testing.assert_allclose(u, -(at(100.0) @ hold.K))  # inside rho_in: the LQR
+    assert hold(at(200.0), 0.0, caller)[0] != 9.0  # between the bounds: still the LQR (hysteresis)
+    assert hold(at(400.0), 0.0, caller)[0] == 9.0  # past rho_out: handed back
+    assert hold(at(200.0), 0.0, caller)[0] == 9.0  # and not retaken until below rho_in
+    assert hold(at(100.0)[None], np.array([0.3]), caller)[0] == 9.0  # designed for the upright only
+    same = LQRHold.from_meta(hold.to_meta())
+    np.testing.assert_array_equal(same.K, hold.K)
+    np.testing.assert_array_equal(same.S, hold.S)
+    with pytest.raises(ValueError, match="rho_in"):
+        LQRHold(hold.K, hold.S, 10.0, 5.0)

@@ -72,7 +72,8 @@ def test_score_baseline_quick(tmp_path):
 
 
 def test_score_exports_a_deployment_of_the_same_weights(tmp_path):
-    """--control-hz / --velocity-filter are scored and saved, the weights unchanged; bad values: one line."""
+    """--control-hz / --velocity-filter / the LQR hold are scored and saved, the weights unchanged; bad
+    values: one line."""
     shipped = Path(__file__).resolve().parents[1] / "assets" / "policies" / "pendubot_c1_tqc.npz"
     out = tmp_path / "deployed.npz"
     dexray("pendubot", "score", "--controller", str(shipped), "--quick", "--control-hz", "100",
@@ -83,10 +84,19 @@ def test_score_exports_a_deployment_of_the_same_weights(tmp_path):
         after.meta["trained_hz"] == 100
         and json.loads(after.meta["leaderboard"])["robustness"]["mode"] == "quick"
     )
+    # the hold is redesigned for the new rate: same R and gate, the 10 ms discretisation's gains
+    held, moved = before.meta["lqr_hold"], after.meta["lqr_hold"]
+    assert (moved["r"], moved["rho_in"]) == (held["r"], held["rho_in"]) and moved["K"] != held["K"]
     for (w0, b0), (w1, b1) in zip(before.layers, after.layers, strict=True):
         np.testing.assert_array_equal(w0, w1)
         np.testing.assert_array_equal(b0, b1)
-    for bad in (["--control-hz", "300"], ["--velocity-filter", "0"]):
+    bare = tmp_path / "bare.npz"
+    dexray(
+        "pendubot", "score", "--controller", str(shipped), "--quick", "--lqr-gate", "0", "--export", str(bare)
+    )
+    assert "lqr_hold" not in PolicyBundle.load(bare).meta
+    for bad in (["--control-hz", "300"], ["--velocity-filter", "0"], ["--lqr-r", "100"],
+                ["--lqr-r", "-1", "--lqr-gate", "150"]):  # fmt: skip
         run = subprocess.run(
             [DEXRAY, "pendubot", "score", "--controller", str(shipped), "--quick", *bad],
             capture_output=True, text=True, timeout=120,
