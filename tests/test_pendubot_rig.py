@@ -234,8 +234,9 @@ def test_lqr_holds_the_rig_upright_over_the_bus(tmp_path):
         push_at_s=3.5,
         push_torque_nm=0.05,  # knocks θ1 about 0.3 rad off; the LQR catches it within ~0.7 s
         # the LQR needs ~0.7 s to catch the push and recovery counts after 1 s up; on the offline rig
-        # (the same physics, seeds 0–19) an end at 6.5 s recovered 19/20 times, at 7.5 s 20/20
-        end_s=7.5,
+        # (the same physics, seeds 0–19) an end at 6.5 s recovered 19/20 times, at 7.5 s 20/20, and on
+        # the real-time rig an end at 7.5 s failed 1 of 4 CI runs (late ticks), so it ends at 8.5 s
+        end_s=8.5,
         settle_s=0.7,
     )
     out = run_hil_scenario(UprightLQR(), record=tmp_path / "hil.mcap", timeline=timeline, seed=3)
