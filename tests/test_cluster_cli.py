@@ -73,6 +73,9 @@ def other_head(tmp_path):
     proc.temp_dir = temp_dir
     proc.gcs_port = gcs
     try:
+        # up before the test starts its own head: two heads booting at once on 2 loaded cores can
+        # overrun Ray's node start-up timeout (it did once in CI)
+        _wait_ready(proc)
         yield proc
     finally:
         _kill_session(proc)
