@@ -199,8 +199,8 @@ def score(
             raise UserError(f"{controller} was trained on plant {bundle.meta.get('plant')!r}, not c1-torque")
         deployment = _deployment(bundle.meta, control_hz, velocity_filter, lqr_r, lqr_gate)
         bundle.meta.update(deployment)
-        if bundle.meta.get("lqr_hold", 0) is None:
-            del bundle.meta["lqr_hold"]
+        for key in [k for k, v in deployment.items() if v is None]:  # a setting removed (--lqr-gate 0)
+            del bundle.meta[key]
         ctrl = BundleController(bundle)
         ctrl = HeldController(ctrl, steps_per_call(bundle.meta["control_hz"]))  # refuses a bad rate
         name = f"dexray {bundle.meta.get('algorithm', 'policy').upper()}"
@@ -246,18 +246,20 @@ def _deployment(
         out["trained_hz"] = int(meta.get("control_hz", 100))
     if velocity_filter is not None:
         out["velocity_filter_alpha"] = float(velocity_filter)
-    held = meta.get("lqr_hold")
     if lqr_gate == 0:
         out["lqr_hold"] = None
-    elif lqr_r is not None or lqr_gate is not None or (held and control_hz):
-        if held and lqr_r is None and lqr_gate is None:  # a new rate: the same hold, redesigned for it
-            lqr_r, lqr_gate = held["r"], held["rho_in"]
-        if lqr_r is None or lqr_gate is None:
-            raise UserError("an LQR hold needs both --lqr-r and --lqr-gate")
-        if lqr_r <= 0 or lqr_gate < 0:
-            raise UserError(f"--lqr-r must be > 0 and --lqr-gate >= 0, not {lqr_r} and {lqr_gate}")
-        from dexray.planners.pendubot_control import LQRHold
+        return out
+    held = meta.get("lqr_hold")
+    if held and control_hz and lqr_r is None and lqr_gate is None:  # a new rate: the same hold, redesigned
+        lqr_r, lqr_gate = held["r"], held["rho_in"]
+    if lqr_r is None and lqr_gate is None:
+        return out
+    if lqr_r is None or lqr_gate is None:
+        raise UserError("an LQR hold needs both --lqr-r and --lqr-gate")
+    if lqr_r <= 0 or lqr_gate < 0:
+        raise UserError(f"--lqr-r must be > 0 and --lqr-gate >= 0, not {lqr_r} and {lqr_gate}")
+    from dexray.planners.pendubot_control import LQRHold
 
-        dt = steps_per_call(out["control_hz"]) * DT  # refuses a rate that does not divide 500 Hz
-        out["lqr_hold"] = LQRHold.design(lqr_r, lqr_gate, dt=dt).to_meta()
+    dt = steps_per_call(out["control_hz"]) * DT  # refuses a rate that does not divide 500 Hz
+    out["lqr_hold"] = LQRHold.design(lqr_r, lqr_gate, dt=dt).to_meta()
     return out
