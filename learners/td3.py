@@ -28,6 +28,8 @@ class TD3Config:
     policy_delay: int = 2
     exploration_noise: float = 0.1  # used by rollout workers (Gaussian on the tanh output)
     layer_norm: bool = False  # layer-normalised critics (HandelBot's residual TD3)
+    critic_warmup_updates: int = 0  # first updates fit only the critics: a good initial actor keeps its
+    # behaviour until they rank actions (HandelBot's residual starts from a trajectory worth keeping)
 
 
 class TD3:
@@ -60,16 +62,20 @@ class TD3:
 
         self.updates += 1
         if self.updates % self.cfg.policy_delay == 0:
-            self.critic.requires_grad_(False)
-            actor_loss = -self.critic(obs, self.actor(obs)[0])[:, 0].mean()
-            self.critic.requires_grad_(True)
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()
+            if self.updates > self.cfg.critic_warmup_updates:
+                self._update_actor(obs)
             polyak_update(self.critic_target, self.critic, self.cfg.tau)
             polyak_update(self.actor_target, self.actor, self.cfg.tau)
-            self._last_actor_loss = actor_loss.item()
         return {"critic_loss": critic_loss.item(), "actor_loss": self._last_actor_loss}
+
+    def _update_actor(self, obs: torch.Tensor) -> None:
+        self.critic.requires_grad_(False)
+        actor_loss = -self.critic(obs, self.actor(obs)[0])[:, 0].mean()
+        self.critic.requires_grad_(True)
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        self._last_actor_loss = actor_loss.item()
 
     def get_weights(self) -> dict[str, np.ndarray]:
         return {k: v.detach().numpy().copy() for k, v in self.actor.state_dict().items()}

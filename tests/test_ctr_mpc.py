@@ -108,19 +108,21 @@ def test_ctr_mpc_rotates_the_cylinder_with_two_arms():
     assert np.hypot(qf[0] - goal[0], qf[1] - goal[1]) < 0.01, qf[:3]
 
 
-def test_ctr_mpc_reorients_the_allegro_cube_within_table6_bounds():
-    """Allegro + cube, the ablation's settings (setups.py): R-CTR MPC on the exact CQDC step from the
-    resting grasp to three sampled hard goals (each ≥ 8 mm or 0.15 rad from the start). The paper's
-    Table 6 bounds: within 10 mm and 30 mrad; measured 0.7–1.8 mm and 3–10 mrad."""
+@pytest.mark.parametrize("system", ["iiwa_bimanual", "allegro_hand"])
+def test_ctr_mpc_reaches_hard_goals_within_table6_bounds(system):
+    """The ablation's settings (setups.py): R-CTR MPC on the exact CQDC step from the start to three
+    sampled hard goals (cylinder ≥ 4 cm or 0.3 rad, cube ≥ 8 mm or 0.15 rad from the start), within
+    the paper's Table 6 bounds of 10 mm and 30 mrad. Measured: IiwaBimanual 0.1–2.4 mm (κ 300, r 0.05
+    left 16–75 mm on the same goals); Allegro 0.7–1.8 mm and 3–10 mrad."""
     from dexray.planners.ctr.ablation import run_episode
     from dexray.planners.ctr.setups import make_setup, sample_goals
     from dexray.planners.ctr.stabilise import object_errors
 
-    su = make_setup("allegro_hand")
+    su = make_setup(system)
     goals = sample_goals(su, 3, seed=0)
     to = su.trajopt("rctr")
     for g in goals:
         p0, r0 = object_errors(su.system, su.q0, g)
-        assert p0 >= 0.008 or r0 >= 0.15
+        assert p0 >= su.goal_walk["min_disp"] or r0 >= su.goal_walk["min_rot"]
         row = run_episode(su, g, "rctr", trajopt=to)
         assert row["pos_err_m"] <= 0.01 and row["rot_err_rad"] <= 0.03, row

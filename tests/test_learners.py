@@ -192,3 +192,28 @@ def test_ppo_critic_warmup_fits_the_value_and_leaves_the_actor_alone():
     assert losses[1] < losses[0]
     ppo.update(batch)  # warm-up over: the actor learns as well
     assert not all(torch.equal(a, b) for a, b in zip(actor, ppo.policy.actor.parameters()))
+
+
+def test_td3_critic_warmup_fits_the_critics_and_leaves_the_actor_alone():
+    """``critic_warmup_updates``: the first updates move only the critics; after them the actor learns."""
+    td3 = TD3(3, 2, TD3Config(actor_hidden=[16], critic_hidden=[16], critic_warmup_updates=4), seed=0)
+    rng = np.random.default_rng(0)
+    obs = torch.as_tensor(rng.normal(size=(64, 3)), dtype=torch.float32)
+    batch = {
+        "obs": obs,
+        "actions": torch.as_tensor(rng.uniform(-1, 1, size=(64, 2)), dtype=torch.float32),
+        "rewards": obs[:, 0],
+        "next_obs": obs,
+        "terminated": torch.zeros(64),
+    }
+    actor = [p.detach().clone() for p in td3.actor.parameters()]
+    critic = [p.detach().clone() for p in td3.critic.parameters()]
+    target = [p.detach().clone() for p in td3.critic_target.parameters()]
+    for _ in range(4):
+        td3.update(batch)
+    assert all(torch.equal(a, b) for a, b in zip(actor, td3.actor.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(critic, td3.critic.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(target, td3.critic_target.parameters()))
+    td3.update(batch)
+    td3.update(batch)  # the next delayed update is past the warm-up: the actor moves
+    assert not all(torch.equal(a, b) for a, b in zip(actor, td3.actor.parameters()))

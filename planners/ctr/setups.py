@@ -8,8 +8,8 @@ Settings (chosen here; the paper gives none of them, digest §8.5):
 =================  =================  ====================  ==========================
                    planar pushing     IiwaBimanual          Allegro + cube
 =================  =================  ====================  ==========================
-h, κ               0.1 s, 3000        0.05 s, 300           0.1 s, 1000
-T, r               10, 0.02           10, 0.05              5, 0.1
+h, κ               0.1 s, 3000        0.05 s, 3000          0.1 s, 1000
+T, r               10, 0.02           10, 0.2               5, 0.1
 ETR scaling        1                  1                     cube translation × 10
                                                             (1 cm ≙ 0.1 rad)
 cost weights q     box x, y 10;       cyl x, y 10; yaw 3    cube pos 100; rot 10
@@ -28,6 +28,10 @@ hard goal if       moved ≥ 12 cm or   moved ≥ 4 cm or       moved ≥ 8 mm o
 "Frozen" geometry (J_i held at the nominal, φ_i linearised) makes the sensitivities 20–40× cheaper
 than "full" for the arm and hand systems (the episode 25% cheaper for pushing) and reached the same
 goals in the foundation tests and on pushing goals (4 goals: 6–16 mm either way).
+
+IiwaBimanual's κ and r (R-CTR on the exact CQDC step, 12 hard goals, mean final position error):
+κ 300, r 0.05: 33 mm (the arms hover where the smoothed model pushes at a distance the exact step does
+not); κ 3000: r 0.02 21 mm, r 0.05 15 mm, r 0.1 4.8 mm, r 0.2 2.6 mm, r 0.4 2.7 mm; κ 1000, r 0.2: 9.7 mm.
 
 Goals are **locally reachable by construction**: each is the object configuration at the end of a
 random smooth command sequence applied to the exact CQDC step from the start configuration (so some
@@ -131,10 +135,10 @@ def make_setup(name: str) -> SystemSetup:
         )
         return SystemSetup(name, s, q0, mpc, walk)
     if name == "iiwa_bimanual":
-        s = cs.iiwa_bimanual(CqdcParams(h=0.05, kappa=300.0))
+        s = cs.iiwa_bimanual(CqdcParams(h=0.05, kappa=3000.0))
         mpc = MpcSettings(
             T=10,
-            radius=0.05,
+            radius=0.2,
             weights=SocpWeights(q=[10, 10, 3, 0, 0, 0, 0, 0, 0], terminal=10.0, du=0.01),
             n_contacts=16,
             max_command=0.2,
