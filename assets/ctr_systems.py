@@ -161,58 +161,73 @@ CUBE_HALF = 0.03
 ALLEGRO_PALM = (0.05, 0.048, 0.01)  # half sizes; top surface at z = 0
 
 
-def _allegro_finger(name: str, y: float) -> tuple[str, list[str]]:
-    (r0, r1, r2, r3) = ALLEGRO_FINGER_RANGE
-    l1, l2, l3 = ALLEGRO_FINGER_LINKS
+def _along(direction: tuple[int, int, int], length: float) -> str:
+    return " ".join(str(c * length) if c else "0" for c in direction)
+
+
+def _allegro_chain(
+    name: str,
+    base: str,
+    base_axis: str,
+    offset: str,
+    flex_axes: tuple[str, str, str],
+    direction: tuple[int, int, int],
+    ranges,
+    links: tuple[float, float, float],
+) -> tuple[str, list[str]]:
+    """One digit: a base joint (abduction, or the thumb's rotation) at ``base``, then three capsule links
+    along ``direction`` on ``flex_axes`` and a sphere tip; returns the MJCF and the contact geoms."""
     g = [f"{name}_prox", f"{name}_med", f"{name}_dist", f"{name}_tip"]
     cap = 'type="capsule" contype="0" conaffinity="0" rgba=".2 .2 .2 1"'
-    xml = f"""
-    <body name="{name}_base" pos="{ALLEGRO_PALM[0]} {y} 0.012">
-      <joint name="{name}_j0" type="hinge" axis="0 0 1" range="{r0[0]} {r0[1]}"/>
-      <geom type="sphere" size="0.005" mass="0.01" contype="0" conaffinity="0"/>
-      <body name="{name}_l1" pos="0.0164 0 0">
-        <joint name="{name}_j1" type="hinge" axis="0 -1 0" range="{r1[0]} {r1[1]}"/>
-        <geom name="{g[0]}" {cap} fromto="0 0 0 {l1} 0 0" size="0.012" mass="0.05"/>
-        <body name="{name}_l2" pos="{l1} 0 0">
-          <joint name="{name}_j2" type="hinge" axis="0 -1 0" range="{r2[0]} {r2[1]}"/>
-          <geom name="{g[1]}" {cap} fromto="0 0 0 {l2} 0 0" size="0.011" mass="0.03"/>
-          <body name="{name}_l3" pos="{l2} 0 0">
-            <joint name="{name}_j3" type="hinge" axis="0 -1 0" range="{r3[0]} {r3[1]}"/>
-            <geom name="{g[2]}" {cap} fromto="0 0 0 {l3 * 0.5} 0 0" size="0.011" mass="0.02"/>
-            <geom name="{g[3]}" type="sphere" pos="{l3} 0 0" size="{ALLEGRO_TIP_R}" mass="0.01"
-                  contype="0" conaffinity="0" rgba=".9 .9 .9 1"/>
-          </body>
-        </body>
-      </body>
-    </body>"""
+    sizes, masses = (0.012, 0.011, 0.011), (0.05, 0.03, 0.02)
+    inner = (
+        f'<geom name="{g[3]}" type="sphere" pos="{_along(direction, links[2])}" size="{ALLEGRO_TIP_R}" '
+        f'mass="0.01" contype="0" conaffinity="0" rgba=".9 .9 .9 1"/>'
+    )
+    for k in (2, 1, 0):  # innermost link first, each wrapped by its parent
+        length = links[k] * (0.5 if k == 2 else 1.0)  # the distal capsule is half, the tip sphere ends it
+        pos = offset if k == 0 else _along(direction, links[k - 1])
+        inner = (
+            f'<body name="{name}_l{k + 1}" pos="{pos}">'
+            f'<joint name="{name}_j{k + 1}" type="hinge" axis="{flex_axes[k]}" range="{ranges[k + 1][0]} '
+            f'{ranges[k + 1][1]}"/>'
+            f'<geom name="{g[k]}" {cap} fromto="0 0 0 {_along(direction, length)}" size="{sizes[k]}" '
+            f'mass="{masses[k]}"/>{inner}</body>'
+        )
+    xml = (
+        f'<body name="{name}_base" pos="{base}">'
+        f'<joint name="{name}_j0" type="hinge" axis="{base_axis}" range="{ranges[0][0]} {ranges[0][1]}"/>'
+        f'<geom type="sphere" size="0.005" mass="0.01" contype="0" conaffinity="0"/>{inner}</body>'
+    )
     return xml, g
+
+
+def _allegro_finger(name: str, y: float) -> tuple[str, list[str]]:
+    """Index, middle or ring: abduction about z, then flexion about −y, links along +x."""
+    return _allegro_chain(
+        name,
+        f"{ALLEGRO_PALM[0]} {y} 0.012",
+        "0 0 1",
+        "0.0164 0 0",
+        ("0 -1 0",) * 3,
+        (1, 0, 0),
+        ALLEGRO_FINGER_RANGE,
+        ALLEGRO_FINGER_LINKS,
+    )
 
 
 def _allegro_thumb() -> tuple[str, list[str]]:
-    (r0, r1, r2, r3) = ALLEGRO_THUMB_RANGE
-    l1, l2, l3 = ALLEGRO_THUMB_LINKS
-    g = ["thumb_prox", "thumb_med", "thumb_dist", "thumb_tip"]
-    cap = 'type="capsule" contype="0" conaffinity="0" rgba=".2 .2 .2 1"'
-    xml = f"""
-    <body name="thumb_base" pos="-0.02 {-ALLEGRO_PALM[1]} 0.0">
-      <joint name="thumb_j0" type="hinge" axis="-1 0 0" range="{r0[0]} {r0[1]}"/>
-      <geom type="sphere" size="0.005" mass="0.01" contype="0" conaffinity="0"/>
-      <body name="thumb_l1" pos="0 -0.0177 0">
-        <joint name="thumb_j1" type="hinge" axis="0 0 1" range="{r1[0]} {r1[1]}"/>
-        <geom name="{g[0]}" {cap} fromto="0 0 0 0 {-l1} 0" size="0.012" mass="0.05"/>
-        <body name="thumb_l2" pos="0 {-l1} 0">
-          <joint name="thumb_j2" type="hinge" axis="-1 0 0" range="{r2[0]} {r2[1]}"/>
-          <geom name="{g[1]}" {cap} fromto="0 0 0 0 {-l2} 0" size="0.011" mass="0.03"/>
-          <body name="thumb_l3" pos="0 {-l2} 0">
-            <joint name="thumb_j3" type="hinge" axis="-1 0 0" range="{r3[0]} {r3[1]}"/>
-            <geom name="{g[2]}" {cap} fromto="0 0 0 0 {-l3 * 0.5} 0" size="0.011" mass="0.02"/>
-            <geom name="{g[3]}" type="sphere" pos="0 {-l3} 0" size="{ALLEGRO_TIP_R}" mass="0.01"
-                  contype="0" conaffinity="0" rgba=".9 .9 .9 1"/>
-          </body>
-        </body>
-      </body>
-    </body>"""
-    return xml, g
+    """The thumb on the −y side: rotation about −x, a yaw about z, then flexion about −x, links along −y."""
+    return _allegro_chain(
+        "thumb",
+        f"-0.02 {-ALLEGRO_PALM[1]} 0.0",
+        "-1 0 0",
+        "0 -0.0177 0",
+        ("0 0 1", "-1 0 0", "-1 0 0"),
+        (0, -1, 0),
+        ALLEGRO_THUMB_RANGE,
+        ALLEGRO_THUMB_LINKS,
+    )
 
 
 ALLEGRO_JOINTS = [f"{f}_j{k}" for f in ("index", "middle", "ring", "thumb") for k in range(4)]
