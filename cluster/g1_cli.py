@@ -57,7 +57,8 @@ def bcdata_cmd(
     objects: str = typer.Option(
         "",
         "--objects",
-        help="Comma-separated object pool (default: the teacher's eight), e.g. to focus on one.",
+        help="Comma-separated object pool (default: the teacher's eight); cylinder,cylinder#2,cylinder#3 "
+        "circulates the cylinder alone.",
     ),
 ) -> None:
     """Record (observation, demonstrator action, reward) data for behaviour cloning."""

@@ -94,3 +94,22 @@ def test_object_subsets_and_unknown_objects():
     assert set(only.object_bodies) == {"cylinder"}
     with pytest.raises(UserError, match="teapot"):
         build_scene(SceneConfig(objects=("cylinder", "teapot")))
+
+
+def test_extra_cylinders_are_their_own_bodies_in_a_wider_back_row():
+    """`cylinder#2` and `cylinder#3` (the cylinder-only study's loop) are further cylinders under their own
+    names: own bodies, same parts, each back-row object on its own spot."""
+    from dexray.assets.g1.objects import PRIMARY_COPIES, object_spec
+
+    assert object_spec("cylinder#2").parts == object_spec("cylinder").parts
+    assert object_spec("cylinder#2").name == "cylinder#2"
+    wide = sample_layout(SceneConfig(seed=3, objects=OBJECT_NAMES + PRIMARY_COPIES))
+    assert set(wide.object_poses) == set(OBJECT_NAMES + PRIMARY_COPIES)
+    xy = np.array([p[:2] for p in wide.object_poses.values()])
+    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(len(xy))
+    assert gaps.min() > 0.1  # no two objects share a spot (12 objects, 6 back-row spots a table)
+    scene = build_scene(SceneConfig(seed=3, objects=("cylinder", *PRIMARY_COPIES)))
+    bodies = [scene.object_bodies[n] for n in ("cylinder", *PRIMARY_COPIES)]
+    assert len(set(bodies)) == 3
+    with pytest.raises(UserError, match="cylinder#4"):
+        build_scene(SceneConfig(objects=("cylinder", "cylinder#4")))

@@ -214,3 +214,25 @@ def test_bad_options_are_user_errors():
         G1PlacePickEnv(action_mode="torque")
     with pytest.raises(UserError, match="circulates 3 objects"):
         G1PlacePickEnv(objects=("cylinder", "can"))
+
+
+def test_the_loop_can_circulate_three_cylinders():
+    """objects=("cylinder", "cylinder#2", "cylinder#3"): the generalisation study's cylinder-only loop.
+    The three slots are distinct cylinder bodies, the default scene's objects are all still there, and the
+    scripted demonstrator completes a cycle with them."""
+    from dexray.actors.envs.g1_demo import ScriptedDemonstrator
+    from dexray.assets.g1.objects import OBJECT_NAMES
+
+    names = ("cylinder", "cylinder#2", "cylinder#3")
+    e = G1PlacePickEnv(objects=names, max_cycles=1, max_seconds=40.0)
+    e.reset(seed=10001)
+    assert sorted(e.slots) == sorted(names) and len(set(e.slot_bodies)) == 3
+    assert set(e.scene.object_bodies) == set(OBJECT_NAMES) | set(names)
+    demo = ScriptedDemonstrator()
+    demo.reset(e)
+    while True:
+        _, _, term, trunc, info = e.step(demo(e))
+        if term or trunc:
+            break
+    assert info["metrics"]["cycles"] == 1, info["metrics"]
+    e.close()

@@ -51,7 +51,13 @@ from dexray.actors.wbc.assisted import AssistedWBC, default_command
 from dexray.actors.wbc.command import bounds
 from dexray.actors.wbc.protocol import WholeBodyController, substeps
 from dexray.assets.g1.layout import JOINT_NAMES, default_vector
-from dexray.assets.g1.objects import OBJECT_NAMES, PRIMARY_OBJECT, object_spec
+from dexray.assets.g1.objects import (
+    OBJECT_INSTANCES,
+    OBJECT_NAMES,
+    PRIMARY_COPIES,
+    PRIMARY_OBJECT,
+    object_spec,
+)
 from dexray.assets.g1.scene import TABLE_HEIGHT_RANGE, SceneConfig, build_scene, reset_scene, set_table_height
 from dexray.cluster.errors import UserError
 
@@ -108,9 +114,9 @@ class G1PlacePickConfig:
             raise UserError(f"action_mode must be 'delta' or 'absolute', not {self.action_mode!r}")
         if self.obs_mode not in ("teacher", "dict"):
             raise UserError(f"obs_mode must be 'teacher' or 'dict', not {self.obs_mode!r}")
-        bad = sorted(set(self.objects) - set(OBJECT_NAMES))
+        bad = sorted(set(self.objects) - set(OBJECT_INSTANCES))
         if bad:
-            raise UserError(f"unknown G1 object(s) {bad}; known: {', '.join(OBJECT_NAMES)}")
+            raise UserError(f"unknown G1 object(s) {bad}; known: {', '.join(OBJECT_INSTANCES)}")
         if len(set(self.objects)) < 3:
             raise UserError(
                 f"the place-pick loop circulates 3 objects; objects names {len(set(self.objects))}"
@@ -155,7 +161,8 @@ class G1PlacePickEnv(gym.Env):
     ):
         self.cfg = G1PlacePickConfig.from_kwargs(**kwargs)
         self.render_mode = render_mode
-        self.scene_cfg = SceneConfig(seed=self.cfg.scene_seed)
+        copies = tuple(n for n in PRIMARY_COPIES if n in self.cfg.objects)
+        self.scene_cfg = SceneConfig(seed=self.cfg.scene_seed, objects=OBJECT_NAMES + copies)
         self.scene = build_scene(self.scene_cfg)
         self.model = self.scene.model
         self.data = mujoco.MjData(self.model)

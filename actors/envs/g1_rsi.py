@@ -28,7 +28,7 @@ import numpy as np
 from dexray.actors.envs.g1_obs import ACTION_DIM, OBS_LAYOUT
 from dexray.actors.envs.g1_task import TaskState
 from dexray.actors.wbc.command import COMMAND_DIM
-from dexray.assets.g1.objects import OBJECT_NAMES
+from dexray.assets.g1.objects import OBJECT_INSTANCES
 from dexray.assets.g1.scene import SCENE_VERSION
 from dexray.cluster.errors import UserError
 
@@ -104,7 +104,7 @@ def capture(env) -> dict[str, np.ndarray]:
         "task": env.task.to_vector(),
         "command": env.command.copy(),
         "action": np.asarray(env.prev_action, dtype=np.float64).copy(),
-        "slots": np.array([OBJECT_NAMES.index(n) for n in env.slots], dtype=np.int16),
+        "slots": np.array([OBJECT_INSTANCES.index(n) for n in env.slots], dtype=np.int16),
     }
 
 
@@ -173,7 +173,7 @@ class DemoSet:
         """Put snapshot `index` into `env` (unwrapped): physics, tables, controller, task, command."""
         env = env.unwrapped
         a = {k: v[index] for k, v in self.arrays.items()}
-        env.slots = tuple(OBJECT_NAMES[int(i)] for i in a["slots"])
+        env.slots = tuple(OBJECT_INSTANCES[int(i)] for i in a["slots"])
         env._set_tables(tuple(float(h) for h in a["tables"]))
         m, d = env.model, env.data
         mujoco.mj_resetData(m, d)

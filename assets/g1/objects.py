@@ -9,7 +9,7 @@ metres, masses kilograms.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import mujoco
 import numpy as np
@@ -104,12 +104,18 @@ OBJECTS: tuple[ObjectSpec, ...] = (
 )
 OBJECT_NAMES: tuple[str, ...] = tuple(o.name for o in OBJECTS)
 PRIMARY_OBJECT = "cylinder"
+# two more cylinders, so that the loop can circulate the cylinder alone (the generalisation study's
+# "trained on the cylinder only"); a scene holds them only when an env's object list names them
+PRIMARY_COPIES: tuple[str, ...] = (f"{PRIMARY_OBJECT}#2", f"{PRIMARY_OBJECT}#3")
+OBJECT_INSTANCES: tuple[str, ...] = OBJECT_NAMES + PRIMARY_COPIES  # fixed order: RSI files index it
 
 
 def object_spec(name: str) -> ObjectSpec:
+    """The object called `name`; ``"<object>#k"`` is another instance of ``<object>`` under that name."""
+    base = name.split("#", 1)[0]
     for o in OBJECTS:
-        if o.name == name:
-            return o
+        if o.name == base:
+            return o if base == name else replace(o, name=name)
     raise KeyError(name)
 
 

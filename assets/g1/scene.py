@@ -22,7 +22,7 @@ import numpy as np
 
 from dexray.assets.g1.assist import add_base_assist
 from dexray.assets.g1.mapping import G1JointMap
-from dexray.assets.g1.objects import OBJECT_NAMES, PRIMARY_OBJECT, add_object, object_spec
+from dexray.assets.g1.objects import OBJECT_INSTANCES, OBJECT_NAMES, PRIMARY_OBJECT, add_object, object_spec
 from dexray.assets.g1.robot import (
     HEAD_CAMERA,
     WORLD_CONAFFINITY,
@@ -111,9 +111,9 @@ def sample_layout(cfg: SceneConfig) -> SceneLayout:
     others = [n for n in cfg.objects if n != PRIMARY_OBJECT]
     order = rng.permutation(len(others))
     back = cfg.table_depth - 0.12
-    slots_a = np.linspace(-0.45, 0.45, 5) * cfg.table_width / 1.2
-    slots_b = np.linspace(-0.45, 0.45, 5) * cfg.table_width / 1.2
-    slots = [(0, y) for y in slots_a] + [(1, y) for y in slots_b]
+    per_table = max(5, -(-len(others) // 2))  # five a side for the ten objects; more with extra instances
+    row = np.linspace(-0.45, 0.45, per_table) * cfg.table_width / 1.2
+    slots = [(0, y) for y in row] + [(1, y) for y in row]
     for k, idx in enumerate(order):
         t, y = slots[k % len(slots)]
         x = front[t] + inward[t] * (back + rng.uniform(-0.03, 0.03))
@@ -251,9 +251,9 @@ def _robot_root(spec: mujoco.MjSpec):
 
 def build_scene(cfg: SceneConfig = SceneConfig(), robot: mujoco.MjSpec | None = None) -> G1Scene:
     """Build and compile the scene with dexray's G1, or with `robot` (a spec from `load_user_g1`)."""
-    unknown = sorted(set(cfg.objects) - set(OBJECT_NAMES))
+    unknown = sorted(set(cfg.objects) - set(OBJECT_INSTANCES))
     if unknown:
-        raise UserError(f"unknown G1 scene object(s) {unknown}; known: {', '.join(OBJECT_NAMES)}")
+        raise UserError(f"unknown G1 scene object(s) {unknown}; known: {', '.join(OBJECT_INSTANCES)}")
     layout = sample_layout(cfg)
     if robot is None:
         spec = mujoco.MjSpec()
