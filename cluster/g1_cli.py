@@ -24,6 +24,11 @@ app.add_typer(student_app, name="student")
 app.command("sysid")(sysid_cmd)
 
 
+def _object_pool(objects: str) -> tuple[str, ...]:
+    """``--objects a,b,c`` as a tuple of names."""
+    return tuple(name.strip() for name in objects.split(",") if name.strip())
+
+
 @teacher_app.command("demos")
 def demos_cmd(
     out: Path = typer.Option(..., "--out", help="Write the RSI demo file here (.npz)."),
@@ -69,7 +74,7 @@ def bcdata_cmd(
         raise UserError("--episodes and --cycles must be at least 1, --noise ≥ 0, --beta in [0, 1]")
     env = G1EnvConfig(max_cycles=cycles, max_seconds=30.0 * (cycles + 1))
     if objects:
-        env.objects = [name.strip() for name in objects.split(",") if name.strip()]
+        env.objects = list(_object_pool(objects))
     stats = record(
         out, episodes, seed=seed, noise=noise, policy=str(policy) if policy else None, beta=beta, env=env
     )
@@ -145,6 +150,9 @@ def eval_cmd(
         1, "--workers", help="Ray actors running episodes side by side (1: this process, no Ray)."
     ),
     address: str = typer.Option(None, "--address", help="Ray cluster; default RAY_ADDRESS, else embedded."),
+    objects: str = typer.Option(
+        "", "--objects", help="Comma-separated object pool the loop draws from (default: the eight)."
+    ),
 ) -> None:
     """Deterministic fresh-start episodes: cycle success, consecutive cycles, cycle time, failures."""
     from dexray.cluster.g1 import TeacherPolicy, evaluate_teacher
@@ -157,7 +165,14 @@ def eval_cmd(
         from dexray.cluster.runtime import connect
 
         connect(address)
-    result = evaluate_teacher(act, episodes, cycles, seed=seed, per_episode=True, workers=workers)
+    env_kwargs = {"objects": _object_pool(objects)} if objects else None
+    if env_kwargs:
+        from dexray.actors.envs.g1_placepick import G1PlacePickConfig
+
+        G1PlacePickConfig.from_kwargs(**env_kwargs)  # a bad pool is one line here, not a worker traceback
+    result = evaluate_teacher(
+        act, episodes, cycles, seed=seed, env_kwargs=env_kwargs, per_episode=True, workers=workers
+    )
     text = json.dumps(result, indent=2, default=float)
     if json_out is not None:
         atomic_write_text(json_out, text + "\n")

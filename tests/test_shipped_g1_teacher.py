@@ -37,3 +37,24 @@ def test_ray_actors_evaluate_the_same_episodes_as_one_process():
     parallel = evaluate_teacher(act, episodes=2, max_cycles=1, seed=10032, per_episode=True, workers=2)
     assert parallel == serial
     assert [r["seed"] for r in parallel["per_episode"]] == [10032, 10033]
+
+
+def test_eval_draws_the_loop_from_the_given_object_pool(tmp_path):
+    """`dexray g1 teacher eval --objects`: the generalisation study evaluates a teacher on another pool
+    (here the cylinder-only loop); a pool that is not one is refused before any episode runs."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from dexray.cluster.g1_cli import app
+
+    pool = ["cylinder", "cylinder#2", "cylinder#3"]
+    out = tmp_path / "eval.json"
+    args = ["teacher", "eval", "--policy", str(SHIPPED), "--episodes", "1", "--cycles", "1"]
+    args += ["--seed", "10032"]
+    res = CliRunner().invoke(app, [*args, "--objects", ",".join(pool), "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    (row,) = json.loads(out.read_text())["per_episode"]
+    assert sorted(row["objects"]) == sorted(pool)
+    bad = CliRunner().invoke(app, [*args, "--objects", "cylinder,cylinder"])
+    assert bad.exit_code != 0 and "circulates 3 objects" in str(bad.exception), bad.output
