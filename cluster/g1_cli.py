@@ -165,10 +165,11 @@ def eval_cmd(
         from dexray.cluster.runtime import connect
 
         connect(address)
-    env_kwargs = {"objects": _object_pool(objects)} if objects else None
-    if env_kwargs:
+    env_kwargs = None
+    if objects:
         from dexray.actors.envs.g1_placepick import G1PlacePickConfig
 
+        env_kwargs = {"objects": _object_pool(objects)}
         G1PlacePickConfig.from_kwargs(**env_kwargs)  # a bad pool is one line here, not a worker traceback
     result = evaluate_teacher(
         act, episodes, cycles, seed=seed, env_kwargs=env_kwargs, per_episode=True, workers=workers

@@ -28,8 +28,9 @@ class TD3Config:
     policy_delay: int = 2
     exploration_noise: float = 0.1  # used by rollout workers (Gaussian on the tanh output)
     layer_norm: bool = False  # layer-normalised critics (HandelBot's residual TD3)
-    critic_warmup_updates: int = 0  # first updates fit only the critics: a good initial actor keeps its
-    # behaviour until they rank actions (HandelBot's residual starts from a trajectory worth keeping)
+    critic_warmup_updates: int = 0  # first updates fit only the critics, so a good initial actor keeps
+    # its behaviour until they rank actions (on HandelBot's Für Elise it removed the early dip, not the
+    # final gap: README, piano)
 
 
 class TD3:
