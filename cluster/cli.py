@@ -150,6 +150,33 @@ def bench_grasp_cmd(
 
 
 @app.command()
+def compare(
+    runs: list[Path] = typer.Argument(..., help="Run directories (each with a metrics.csv)."),
+    key: str = typer.Option("episode/cycle_success_mean", "--key", help="The metrics.csv column to compare."),
+    label: list[str] = typer.Option([], "--label", help="One per run, in order; default: the run's name."),
+    out: Path = typer.Option(None, "--out", help="Write the two-panel PNG (vs samples, vs wall-clock) here."),
+    json_out: Path = typer.Option(None, "--json", help="Write the summary here as JSON."),
+) -> None:
+    """One metric of several runs against environment samples and wall-clock (scaling, ablations)."""
+    import json
+
+    from dexray.cluster.compare import compare_runs, markdown_table, run_label
+    from dexray.cluster.rundir import atomic_write_text
+
+    if label and len(label) != len(runs):
+        raise UserError(f"--label was given {len(label)} times for {len(runs)} runs")
+    labels = label or [run_label(r) for r in runs]
+    if len(set(labels)) != len(labels):
+        raise UserError(f"the runs' labels repeat ({', '.join(labels)}); name them with --label")
+    result = compare_runs(dict(zip(labels, runs, strict=True)), key, out)
+    if json_out is not None:
+        atomic_write_text(json_out, json.dumps(result, indent=2) + "\n")
+    print(markdown_table(result))
+    if out is not None:
+        print(f"plot: {out}")
+
+
+@app.command()
 def quickstart(
     run_root: Path = typer.Option(Path("runs"), "--run-root", help="Where the run directory is created."),
     train_steps: int = typer.Option(30_000, "--train-steps", help="Env steps of the short training."),
