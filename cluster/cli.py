@@ -152,7 +152,11 @@ def bench_grasp_cmd(
 @app.command()
 def compare(
     runs: list[Path] = typer.Argument(..., help="Run directories (each with a metrics.csv)."),
-    key: str = typer.Option("episode/cycle_success_mean", "--key", help="The metrics.csv column to compare."),
+    key: str = typer.Option(
+        "episode/return_mean",
+        "--key",
+        help="The metrics.csv column to compare, e.g. episode/cycle_success (G1: over the last 50 episodes).",
+    ),
     label: list[str] = typer.Option([], "--label", help="One per run, in order; default: the run's name."),
     out: Path = typer.Option(None, "--out", help="Write the two-panel PNG (vs samples, vs wall-clock) here."),
     json_out: Path = typer.Option(None, "--json", help="Write the summary here as JSON."),

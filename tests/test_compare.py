@@ -11,6 +11,8 @@ from dexray.cluster.cli import app
 from dexray.cluster.compare import compare_runs, run_curve, run_label
 from dexray.cluster.errors import UserError
 
+KEY = "episode/cycle_success_mean"
+
 
 def _run(root, name, rows):
     """A run directory whose metrics.csv has (env_steps, wall_time, sample_s, update_s, success) rows."""
@@ -43,7 +45,7 @@ def test_cli_prints_a_table_writes_json_and_rejects_mistakes_in_one_line(tmp_pat
     a = _run(tmp_path, "rsi", [(512, 10.0, 1, 1, 0.9)])
     b = _run(tmp_path, "norsi", [(512, 10.0, 1, 1, 0.1)])
     runner = CliRunner()
-    res = runner.invoke(app, ["compare", str(a), str(b), "--json", str(tmp_path / "c.json")])
+    res = runner.invoke(app, ["compare", str(a), str(b), "--key", KEY, "--json", str(tmp_path / "c.json")])
     assert res.exit_code == 0, res.output
     assert "| rsi | 512 |" in res.output and "| norsi | 512 |" in res.output
     assert json.loads((tmp_path / "c.json").read_text())["runs"]["norsi"]["last"] == 0.1
