@@ -76,6 +76,7 @@ def _plot(curves: Mapping[str, dict], key: str, out_png: str | Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     from dexray.cluster.plots import save_figure
 
@@ -84,6 +85,7 @@ def _plot(curves: Mapping[str, dict], key: str, out_png: str | Path) -> Path:
         ok = np.isfinite(c["value"])
         by_samples.plot(c["samples"][ok], c["value"][ok], lw=1.4, label=label)
         by_time.plot(c["minutes"][ok], c["value"][ok], lw=1.4, label=label)
+    by_samples.xaxis.set_major_formatter(matplotlib.ticker.EngFormatter(sep=""))  # 100k, not 100000
     by_samples.set_xlabel("environment samples")
     by_time.set_xlabel("wall-clock (min)")
     by_samples.set_ylabel(key)

@@ -127,3 +127,20 @@ def test_a_short_teacher_run_checkpoints_resumes_and_plots(tmp_path):
     run2, path2, _ = train_teacher(cfg, run_root=str(tmp_path), resume=str(run.path))
     assert run2.path == run.path and TeacherPolicy.load(path2).meta["env_steps"] == 96
     assert read_metrics_csv(run.metrics_csv)["step"][-1] == 96
+
+
+def test_the_shipped_finetune_config_loads_over_the_paper_defaults():
+    """assets/configs/g1_teacher_finetune.yaml (the PPO study's base) keeps the paper's PPO settings and
+    changes only the step size and noise."""
+    from pathlib import Path
+
+    from dexray.cluster.config import load_config
+
+    path = Path(__file__).resolve().parents[1] / "assets" / "configs" / "g1_teacher_finetune.yaml"
+    cfg = load_config(TeacherTrainConfig, path, ["init_bc=clone/bc.pt"])
+    paper = TeacherTrainConfig().ppo
+    assert cfg.ppo.gamma == paper.gamma == 0.998 and cfg.ppo.entropy_coef == paper.entropy_coef == 0.01
+    assert cfg.ppo.hidden == paper.hidden == [512, 256, 128] and cfg.ppo.value_loss_coef == 1.0
+    assert cfg.ppo.schedule == "adaptive" and cfg.ppo.desired_kl == 0.003 and cfg.ppo.init_std == 0.2
+    assert tuple(cfg.ppo.lr_bounds) == (1e-7, 1e-4) and cfg.total_env_steps == 100_000
+    assert cfg.init_bc == "clone/bc.pt" and cfg.env.max_cycles == 6 and cfg.bc_coef == 0.0
