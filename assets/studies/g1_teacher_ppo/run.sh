@@ -2,10 +2,10 @@
 # The G1 teacher's PPO study (README, "PPO study"), on the local two-core cluster:
 # * scaling: PPO fine-tuning of a clone (g1_teacher_finetune.yaml, 100k env steps) on 1, 2, 4 and 8
 #   rollout workers with 8 envs in all, so every run has the same PPO batch;
-# * RSI ablation: the 2-worker run again without RSI (fresh starts only);
+# * RSI ablation: the 2-worker run again without RSI (fresh starts only), and once more with seed 1;
 # * action ablation: PPO from scratch (the paper's settings, RSI) with delta and with absolute actions;
 # then a deterministic 60-episode evaluation of each fine-tuned teacher and the comparison plots.
-# About 1 h 20 min of both cores.
+# About 1 h 30 min of both cores.
 # usage: assets/studies/g1_teacher_ppo/run.sh CLONE_RUN DEMOS OUT   (CLONE_RUN: a `dexray g1 teacher bc` run)
 set -euo pipefail
 clone=${1:?usage: run.sh CLONE_RUN DEMOS OUT}
@@ -22,12 +22,13 @@ finetune() {  # NAME WORKERS [more --set]
 }
 for w in 1 2 4 8; do finetune "w$w-rsi" "$w"; done
 finetune w2-norsi 2 --set env.demos=
+finetune w2-rsi-seed1 2 --set seed=1
 for mode in delta absolute; do
   train --set name="scratch-$mode" --set env.action_mode="$mode" --set num_workers=2 --set envs_per_worker=4 \
     --set total_env_steps=150000 --set eval_episodes=8
 done
 run() { ls -d "$out"/g1/*-"$1" | tail -1; }
-for r in w1-rsi w2-rsi w4-rsi w8-rsi w2-norsi; do
+for r in w1-rsi w2-rsi w4-rsi w8-rsi w2-norsi w2-rsi-seed1; do
   dexray g1 teacher eval --policy "$(run $r)/teacher.npz" --episodes 60 --workers 2 --json "$out/eval-$r.json"
 done
 dexray compare "$(run w1-rsi)" "$(run w2-rsi)" "$(run w4-rsi)" "$(run w8-rsi)" --key episode/cycle_success \
