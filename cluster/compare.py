@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dexray.cluster.errors import UserError
-from dexray.cluster.metrics import read_metrics_csv
+from dexray.cluster.metrics import read_metrics_columns
 
 SAMPLES = "env_steps"
 
@@ -31,14 +31,7 @@ def run_curve(run_dir: str | Path, key: str) -> dict[str, np.ndarray]:
 
     Wall-clock starts when the first iteration starts: its own sampling and update time is added back
     to the first logged row (set-up, such as starting Ray, is not counted)."""
-    path = Path(run_dir) / "metrics.csv"
-    if not path.is_file():
-        raise UserError(f"no metrics.csv in {run_dir} (is it a run directory?)")
-    cols = read_metrics_csv(path)
-    missing = [k for k in (SAMPLES, key) if k not in cols]
-    if missing:
-        have = ", ".join(k for k in cols if k not in ("step", "wall_time"))
-        raise UserError(f"{path} has no column {missing[0]!r} (it has: {have})")
+    cols = read_metrics_columns(Path(run_dir) / "metrics.csv", (SAMPLES, key))
     _, first = np.unique(cols[SAMPLES], return_index=True)  # a resumed run may log a step twice
     cols = {k: v[np.sort(first)] for k, v in cols.items()}
     wall = cols["wall_time"] - cols["wall_time"][0]

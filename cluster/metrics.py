@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from dexray.cluster.errors import UserError
 from dexray.cluster.rundir import RunDir, atomic_write_text
 
 _FIXED = ("step", "wall_time")
@@ -127,6 +128,19 @@ def read_metrics_csv(path: str | Path) -> dict[str, np.ndarray]:
     with open(path, newline="") as f:
         header = next(csv.reader(f), [])
     return {k: np.array([_cell(r.get(k, "")) for r in rows], dtype=np.float64) for k in header}
+
+
+def read_metrics_columns(path: str | Path, needed) -> dict[str, np.ndarray]:
+    """``read_metrics_csv`` for a command a user pointed at a file: a missing file or column is one line."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"metrics file not found: {path}")
+    cols = read_metrics_csv(path)
+    missing = [k for k in needed if k not in cols]
+    if missing:
+        have = ", ".join(k for k in cols if k not in ("step", "wall_time"))
+        raise UserError(f"{path} has no column {missing[0]!r} (it has: {have})")
+    return cols
 
 
 def _cell(text: str) -> float:

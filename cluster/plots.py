@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from dexray.cluster.errors import UserError
-from dexray.cluster.metrics import read_metrics_csv
+from dexray.cluster.metrics import read_metrics_columns
 from dexray.cluster.rundir import atomic_path
 
 
@@ -36,14 +36,7 @@ def plot_learning_curves(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    metrics_csv = Path(metrics_csv)
-    if not metrics_csv.is_file():
-        raise UserError(f"metrics file not found: {metrics_csv}")
-    cols = read_metrics_csv(metrics_csv)
-    missing = [k for k in (x, *keys) if k not in cols]
-    if missing:
-        have = ", ".join(k for k in cols if k != "wall_time")
-        raise UserError(f"{metrics_csv} has no column {missing[0]!r} (it has: {have})")
+    cols = read_metrics_columns(metrics_csv, (x, *keys))
     if not keys:
         raise UserError("plot_learning_curves needs at least one metric key")
 

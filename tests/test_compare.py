@@ -54,5 +54,5 @@ def test_cli_prints_a_table_writes_json_and_rejects_mistakes_in_one_line(tmp_pat
     assert "--label was given 1 times for 2 runs" in str(res.exception)
     with pytest.raises(UserError, match="has no column 'nope'"):
         compare_runs({"a": a}, "nope")
-    with pytest.raises(UserError, match="no metrics.csv"):
+    with pytest.raises(UserError, match="metrics file not found"):
         run_curve(tmp_path, "episode/cycle_success_mean")
