@@ -1,25 +1,38 @@
-"""The shipped G1 teacher: it loads with its layout, and completes a place–pick cycle as its README says."""
+"""The shipped G1 teachers (the BC clone and its PPO fine-tune): they load with their layout, and
+complete a place–pick cycle as assets/policies/README.md says."""
 
 from pathlib import Path
+
+import pytest
 
 from dexray.actors.envs import g1_obs as L
 from dexray.cluster.g1 import TeacherPolicy, evaluate_teacher
 
-SHIPPED = Path(__file__).resolve().parents[1] / "assets" / "policies" / "g1_teacher_bc.npz"
+POLICIES = Path(__file__).resolve().parents[1] / "assets" / "policies"
+SHIPPED = POLICIES / "g1_teacher_bc.npz"
+SHIPPED_PPO = POLICIES / "g1_teacher_ppo.npz"
+TEACHERS = {"bc": SHIPPED, "ppo": SHIPPED_PPO}
 SEED_10032_OBJECTS = ["bottle", "spray_can", "can"]
 
 
-def test_layout_and_provenance():
-    policy = TeacherPolicy.load(SHIPPED)
+@pytest.mark.parametrize("kind", TEACHERS)
+def test_layout_and_provenance(kind):
+    policy = TeacherPolicy.load(TEACHERS[kind])
     assert policy.meta["obs_layout"] == L.OBS_LAYOUT and policy.meta["action_mode"] == "delta"
     assert policy.layers[0][0].shape == (L.TEACHER_DIM, 512) and policy.layers[-1][0].shape[1] == L.ACTION_DIM
-    assert policy.meta["command"].startswith("dexray g1 teacher bc")
+    if kind == "bc":
+        assert policy.meta["command"].startswith("dexray g1 teacher bc")
+    else:  # PPO from the clone's run (bc-v4-long64), 200k env steps in 4096-step batches (g1_teacher_ppo.sh)
+        assert policy.meta["command"].startswith("dexray g1 teacher train --config assets/configs/")
+        assert policy.meta["init_bc"].endswith("-bc-v4-long64/bc.pt") and policy.meta["env_steps"] >= 200_000
+        assert "steps_per_iteration=512" in policy.meta["command"]
 
 
-def test_completes_a_cycle_from_a_fresh_start():
-    """Seed 10032 (bottle, spray can, can): measured 3 of 3 cycles in the 60-episode evaluation."""
+@pytest.mark.parametrize("kind", TEACHERS)
+def test_completes_a_cycle_from_a_fresh_start(kind):
+    """Seed 10032 (bottle, spray can, can): 3 of 3 cycles in the 60-episode evaluation of either."""
     stats = evaluate_teacher(
-        TeacherPolicy.load(SHIPPED).act, episodes=1, max_cycles=1, seed=10032, per_episode=True
+        TeacherPolicy.load(TEACHERS[kind]).act, episodes=1, max_cycles=1, seed=10032, per_episode=True
     )
     assert stats["cycles"] == 1.0 and stats["bootstrap_failures"] == 0.0, stats
     assert stats["per_episode"] == [
@@ -58,3 +71,18 @@ def test_eval_draws_the_loop_from_the_given_object_pool(tmp_path):
     assert sorted(row["objects"]) == sorted(pool)
     bad = CliRunner().invoke(app, [*args, "--objects", "cylinder,cylinder"])
     assert bad.exit_code != 0 and "circulates 3 objects" in str(bad.exception), bad.output
+
+
+def test_ppo_fine_tune_outlasts_the_clone_in_a_long_episode():
+    """Seed 20004 (can, box, cylinder), one 20-cycle episode: the clone stops after 10 cycles on a stage
+    timeout, its PPO fine-tune completes all 20 (over seeds 20000–20015: 9 of 16 such episodes against 1;
+    assets/policies/README.md)."""
+    rows = {
+        kind: evaluate_teacher(
+            TeacherPolicy.load(TEACHERS[kind]).act, episodes=1, max_cycles=20, seed=20004, per_episode=True
+        )["per_episode"][0]
+        for kind in TEACHERS
+    }
+    assert rows["bc"]["objects"] == rows["ppo"]["objects"] == ["can", "box", "cylinder"]
+    assert (rows["bc"]["cycles"], rows["bc"]["failure"]) == (10, "timeout"), rows
+    assert (rows["ppo"]["cycles"], rows["ppo"]["failure"]) == (20, None), rows
