@@ -130,8 +130,8 @@ def test_a_short_teacher_run_checkpoints_resumes_and_plots(tmp_path):
 
 
 def test_the_shipped_finetune_config_loads_over_the_paper_defaults():
-    """assets/configs/g1_teacher_finetune.yaml (the PPO study's base) keeps the paper's PPO settings and
-    changes only the step size and noise."""
+    """assets/configs/g1_teacher_finetune.yaml (the shipped PPO teacher's and the study's base) keeps the
+    paper's PPO settings and changes only the step size, the noise and the PPO batch."""
     from pathlib import Path
 
     from dexray.cluster.config import load_config
@@ -143,4 +143,5 @@ def test_the_shipped_finetune_config_loads_over_the_paper_defaults():
     assert cfg.ppo.hidden == paper.hidden == [512, 256, 128] and cfg.ppo.value_loss_coef == 1.0
     assert cfg.ppo.schedule == "adaptive" and cfg.ppo.desired_kl == 0.003 and cfg.ppo.init_std == 0.2
     assert tuple(cfg.ppo.lr_bounds) == (1e-7, 1e-4) and cfg.total_env_steps == 100_000
+    assert cfg.steps_per_iteration == 512 and TeacherTrainConfig().steps_per_iteration == 64
     assert cfg.init_bc == "clone/bc.pt" and cfg.env.max_cycles == 6 and cfg.bc_coef == 0.0

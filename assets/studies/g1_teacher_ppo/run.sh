@@ -1,7 +1,7 @@
 #!/bin/bash
 # The G1 teacher's PPO study (README, "PPO study"), on the local two-core cluster:
 # * scaling: PPO fine-tuning of a clone (g1_teacher_finetune.yaml, 100k env steps) on 1, 2, 4 and 8
-#   rollout workers with 8 envs in all, so every run has the same PPO batch;
+#   rollout workers with 8 envs in all, so every run has the same PPO batch (64 steps per env);
 # * RSI ablation: the 2-worker run again without RSI (fresh starts only), and once more with seed 1;
 # * action ablation: PPO from scratch (the paper's settings, RSI) with delta and with absolute actions,
 #   and the delta run again without RSI;
@@ -18,7 +18,7 @@ train() { dexray g1 teacher train --run-root "$out" --set env.demos="$demos" "$@
 finetune() {  # NAME WORKERS [more --set]
   local name=$1 w=$2
   shift 2
-  train --config "$config" --init-bc "$clone/bc.pt" --set name="$name" \
+  train --config "$config" --init-bc "$clone/bc.pt" --set name="$name" --set steps_per_iteration=64 \
     --set num_workers="$w" --set envs_per_worker=$((8 / w)) "$@"
 }
 for w in 1 2 4 8; do finetune "w$w-rsi" "$w"; done
