@@ -52,6 +52,7 @@ class StudentBatch:
 
     rgb: np.ndarray  # uint8 [T, N, H, W, 3]
     proprio: np.ndarray  # float32 [T, N, P]
+    privileged: np.ndarray  # float32 [T, N, 89]: the simulator's state (auxiliary targets, never an input)
     labels: np.ndarray  # float32 [T, N, A]: the teacher's action on the same observation
     actions: np.ndarray  # float32 [T, N, A]: what was executed
     rewards: np.ndarray  # float32 [T, N]
@@ -72,7 +73,17 @@ def concat_student_batches(batches: list[StudentBatch]) -> StudentBatch:
     """Join worker batches along the env axis; episodes are concatenated."""
     cat = {
         name: np.concatenate([getattr(b, name) for b in batches], axis=1)
-        for name in ("rgb", "proprio", "labels", "actions", "rewards", "terminated", "truncated", "first")
+        for name in (
+            "rgb",
+            "proprio",
+            "privileged",
+            "labels",
+            "actions",
+            "rewards",
+            "terminated",
+            "truncated",
+            "first",
+        )
     }
     keys = sorted({k for b in batches for k in b.episodes})
     n = [len(b.episodes.get("length", ())) for b in batches]
@@ -170,6 +181,7 @@ class StudentRolloutWorker:
         out = {
             "rgb": np.zeros((num_steps, n, *first_obs["rgb"].shape), np.uint8),
             "proprio": np.zeros((num_steps, n, first_obs["proprio"].shape[0]), np.float32),
+            "privileged": np.zeros((num_steps, n, first_obs["privileged"].shape[0]), np.float32),
             "rewards": np.zeros((num_steps, n), np.float32),
             "terminated": np.zeros((num_steps, n), bool),
             "truncated": np.zeros((num_steps, n), bool),
@@ -184,6 +196,7 @@ class StudentRolloutWorker:
                 labels = np.zeros((num_steps, n, label.shape[1]), np.float32)
                 actions = np.zeros_like(labels)
             out["rgb"][t], out["proprio"][t], out["first"][t] = obs["rgb"], obs["proprio"], self.first
+            out["privileged"][t] = obs["privileged"]
             labels[t], actions[t] = label, action
             done = np.zeros(n, bool)
             for i, env in enumerate(self.envs):

@@ -303,7 +303,6 @@ def evaluate_teacher(
     failure analysis starts from. ``workers > 1`` spreads the episodes over that many Ray actors of the
     connected cluster (the embedded one if none is), with the same result as one process.
     """
-    from dexray.actors.envs.g1_placepick import FAILURES
     from dexray.cluster.progress import progress
 
     seeds = [seed + k for k in range(episodes)]
@@ -317,10 +316,8 @@ def evaluate_teacher(
                 results.append(runner.run(s))
                 bar.advance(1, cycles=int(sum(m["cycles"] for m, _ in results)))
     out = summarize_episodes([m for m, _ in results])
-    rows = [row for _, row in results]
-    out["failures"] = {name: sum(r["failure"] == name for r in rows) for name in FAILURES}
     if per_episode:
-        out["per_episode"] = rows
+        out["per_episode"] = [row for _, row in results]
     return out
 
 
@@ -374,7 +371,17 @@ def summarize_episodes(rows: list[dict]) -> dict:
         "cycle_time_s": float(np.mean(times)) if times else math.nan,
         "bootstrap_failures": float(sum(r["bootstrap_failed"] for r in rows)),
         "episode_success": float(np.mean([not r["failed"] for r in rows])),
+        "stage_reached_mean": float(np.mean([r.get("stage_reached", math.nan) for r in rows])),
+        "failures": failure_counts(rows),
     }
+
+
+def failure_counts(rows: list[dict]) -> dict[str, int]:
+    """How many episodes ended by each of `FAILURES` (rows without a failure code count as none)."""
+    from dexray.actors.envs.g1_placepick import FAILURES
+
+    codes = [int(r.get("failure", 0)) for r in rows]
+    return {name: codes.count(i + 1) for i, name in enumerate(FAILURES)}
 
 
 # ---------------------------------------------------------------------------------------------

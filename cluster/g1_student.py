@@ -43,6 +43,7 @@ def _student_env() -> G1EnvConfig:
 class StudentTrainConfig:
     name: str = "student"
     teacher: str = ""  # teacher.npz (`dexray g1 teacher train|bc`); set by --teacher
+    init_student: str = ""  # a student.npz of the same network to start from (a new teacher or loss)
     alpha: float = 0.5  # fraction of envs the teacher drives (1: pure BC)
     num_workers: int = 2
     envs_per_worker: int = 2
@@ -225,6 +226,10 @@ def train_student(
     else:
         run = RunDir.create("g1-student", cfg.name, root=run_root)
     learner = DAggerBC(cfg.student, cfg.dagger, seed=cfg.seed)
+    if cfg.init_student and state is None:
+        from dexray.learners.student_nets import init_from_student
+
+        init_from_student(learner.policy, cfg.init_student)
     prog = {"env_steps": 0, "collections": 0, "student_window": [], "teacher_window": []}
     if state is not None:
         learner.load_state_dict(state["learner"])
@@ -357,6 +362,7 @@ def save_student_file(run, cfg: StudentTrainConfig, learner, prog: dict, command
     meta = {
         "command": command,
         "teacher": str(Path(cfg.teacher).expanduser().resolve()),
+        "init_student": cfg.init_student or None,
         "env_steps": int(prog["env_steps"]),
         "collections": int(prog["collections"]),
         "alpha": cfg.alpha,

@@ -52,6 +52,9 @@ def train_cmd(
     teacher: Path = typer.Option(None, "--teacher", help="The teacher.npz that labels (sets teacher)."),
     config: Path = typer.Option(None, "--config", help="YAML file overriding the defaults."),
     set_: list[str] = typer.Option([], "--set", help="Override one key, e.g. --set alpha=1.0."),
+    init_student: Path = typer.Option(
+        None, "--init-student", help="Start from this student.npz's weights (sets init_student)."
+    ),
     resume: Path = typer.Option(None, "--resume", help="Continue the run in this run directory."),
     run_root: Path = typer.Option(Path("runs"), "--run-root", help="Where run directories are created."),
     max_minutes: float = typer.Option(None, "--max-minutes", help="Stop (and checkpoint) after this long."),
@@ -63,6 +66,7 @@ def train_cmd(
     from dexray.cluster.g1_student import StudentTrainConfig, train_student
 
     overrides = list(set_) + ([f"teacher={teacher}"] if teacher else [])
+    overrides += [f"init_student={init_student}"] if init_student else []
     if resume is not None:
         config = resume_config_path(resume, config, "G1 student")
     cfg = load_config(StudentTrainConfig, config, overrides)

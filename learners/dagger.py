@@ -6,6 +6,10 @@ data: rollout workers drive a fraction α of the envs with the teacher (`actors.
 labelled step goes into one aggregated dataset (DAgger's aggregation, FIFO-bounded), and each update draws
 windows uniformly from it, so the two streams enter the loss in proportion to the steps they produced.
 
+With an auxiliary head (`StudentNetConfig.aux`) the loss adds ``aux_weight`` times the MSE of the
+predicted privileged entries: the simulator knows where the objects, tables and targets are, and saying
+so to the encoder directly is cheaper than leaving it to infer them from the action error alone.
+
 Windows are ``seq_len`` consecutive steps of one env, never across an episode boundary. A window that
 starts mid-episode begins with an empty history (the rollout's history was longer), so its first
 ``burn_in`` positions are left out of the loss unless the window starts an episode.
@@ -18,6 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from dexray.cluster.errors import UserError
 
@@ -36,6 +41,7 @@ class DAggerConfig:
     grad_clip: float = 1.0  # max global gradient norm
     capacity: int = 20_000  # env steps kept in the aggregated dataset (oldest dropped first)
     updates_per_batch: int = 4  # gradient steps per `update(batch)`
+    aux_weight: float = 0.5  # weight of the auxiliary privileged-state MSE (with student.aux ≠ "none")
 
     def resolved(self, net_cfg) -> DAggerConfig:
         """A copy with the automatic window length and burn-in filled in for the student's history head."""
@@ -47,6 +53,8 @@ class DAggerConfig:
     def validate(self) -> None:
         if self.lr <= 0 or self.batch_size < 1 or self.seq_len < 1 or self.updates_per_batch < 0:
             raise UserError("dagger: lr > 0, batch_size ≥ 1, seq_len ≥ 1 and updates_per_batch ≥ 0 required")
+        if self.aux_weight < 0:
+            raise UserError(f"dagger.aux_weight must be ≥ 0, not {self.aux_weight}")
         if not 0 <= self.burn_in < self.seq_len:
             raise UserError(
                 f"dagger.burn_in must be in [0, seq_len) = [0, {self.seq_len}), not {self.burn_in}"
@@ -88,11 +96,12 @@ class AggregateDataset:
         self.arrays = {k: np.zeros((n_seg, *v.shape[1:]), v.dtype) for k, v in seg.items()}
         self.valid = np.zeros((n_seg, t - self.seq_len + 1), bool)
 
-    def add(self, rgb, proprio, labels, done, first, student_driven) -> None:
+    def add(self, rgb, proprio, labels, done, first, student_driven, privileged) -> None:
         """Add one rollout batch (time-major ``[T, N, ...]`` arrays) as N segments."""
         seg = {
             "rgb": np.swapaxes(np.asarray(rgb, np.uint8), 0, 1),
             "proprio": np.swapaxes(np.asarray(proprio, np.float32), 0, 1),
+            "privileged": np.swapaxes(np.asarray(privileged, np.float32), 0, 1),
             "labels": np.swapaxes(np.asarray(labels, np.float32), 0, 1),
             "done": np.swapaxes(np.asarray(done, bool), 0, 1),
             "first": np.swapaxes(np.asarray(first, bool), 0, 1),
@@ -145,7 +154,11 @@ class AggregateDataset:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        arrays, valid = state["arrays"], state["valid"]
+        arrays, valid = dict(state["arrays"]), state["valid"]
+        if arrays and "privileged" not in arrays:  # a checkpoint from before the auxiliary targets
+            from dexray.actors.envs.g1_obs import PRIVILEGED_DIM
+
+            arrays["privileged"] = np.zeros((*arrays["labels"].shape[:2], PRIVILEGED_DIM), np.float32)
         self.arrays, self.valid, self.count, self.next = {}, None, 0, 0
         if valid is not None and len(valid):
             self._allocate({k: v[:1] for k, v in arrays.items()})
@@ -179,24 +192,34 @@ class DAggerBC:
         """Aggregate a rollout batch (`actors.student_rollout.StudentBatch`)."""
         self.dataset.add(
             batch.rgb, batch.proprio, batch.labels, batch.terminated | batch.truncated, batch.first,
-            batch.student_driven,
+            batch.student_driven, batch.privileged,
         )  # fmt: skip
 
-    def _errors(self, windows: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Per-step MSE ``[B, T]`` over the action dimensions, and the loss mask (see the module doc)."""
-        action, _ = self.policy(torch.as_tensor(windows["rgb"]), torch.as_tensor(windows["proprio"]))
+    def _errors(self, windows: dict[str, np.ndarray]) -> tuple[Tensor, Tensor, Tensor | None]:
+        """Per-step action MSE ``[B, T]``, the loss mask (see the module doc) and the per-step auxiliary
+        MSE ``[B, T]`` (None without an auxiliary head)."""
+        rgb, proprio = torch.as_tensor(windows["rgb"]), torch.as_tensor(windows["proprio"])
+        aux_error = None
+        if self.policy.aux_head is None:
+            action, _ = self.policy(rgb, proprio)
+        else:
+            action, aux = self.policy.forward_with_aux(rgb, proprio)
+            target = torch.as_tensor(windows["privileged"])[..., self.policy.aux_index]
+            aux_error = ((aux - target) ** 2).mean(-1)
         per_step = ((action - torch.as_tensor(windows["labels"])) ** 2).mean(-1)
         positions = torch.arange(per_step.shape[1])[None, :]
         starts = torch.as_tensor(windows["starts_episode"])[:, None]
-        return per_step, ((positions >= self.cfg.burn_in) | starts).float()
+        return per_step, ((positions >= self.cfg.burn_in) | starts).float(), aux_error
 
     def train_step(self, windows: dict[str, np.ndarray]) -> dict[str, float]:
         """One Adam step on ``windows`` (`AggregateDataset.sample`); returns loss split by who drove."""
         self.policy.train()
-        per_step, mask = self._errors(windows)
+        per_step, mask, aux_error = self._errors(windows)
         loss = (per_step * mask).sum() / mask.sum()
+        aux_loss = None if aux_error is None else (aux_error * mask).sum() / mask.sum()
+        total = loss if aux_loss is None else loss + self.cfg.aux_weight * aux_loss
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        total.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.grad_clip)
         self.optimizer.step()
         self.updates += 1
@@ -208,6 +231,8 @@ class DAggerBC:
                 "grad_norm": float(grad_norm),
                 "student_driven_fraction": float(driven.sum() / mask.sum()),
             }
+            if aux_loss is not None:
+                out["aux_loss"] = float(aux_loss)
             for name, m in (("loss_teacher_driven", teacher), ("loss_student_driven", driven)):
                 out[name] = float((per_step * m).sum() / m.sum()) if m.sum() > 0 else math.nan
         return out
@@ -232,7 +257,7 @@ class DAggerBC:
         """The masked MSE on ``windows`` without a gradient step (held-out checks, tests)."""
         self.policy.eval()
         with torch.no_grad():
-            per_step, mask = self._errors(windows)
+            per_step, mask, _ = self._errors(windows)
             return float((per_step * mask).sum() / mask.sum())
 
     def get_weights(self) -> dict[str, np.ndarray]:

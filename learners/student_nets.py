@@ -8,6 +8,12 @@ proprioception → history head", §2.7–2.8, §8.1). History heads:
   slot is how the head sees an episode start; `step` carries the last K − 1 features).
 - ``"lstm"``: ``a_t = MLP(h_t ⊕ z_t)``, ``h_t = LSTM(z_t, h_{t−1})``; `step` carries (h, c).
 
+Auxiliary task state (``aux``, training only): a second head on the history feature predicts entries of
+the privileged observation (``"task"``: the stage, whether the hand holds an object, the place, lift and
+stand targets, palms, objects, tables and tray: what the teacher acts on and the frame must reveal;
+``"all"``: all of it). The deployed student never reads the privileged state; the head only shapes the
+features during distillation (`learners.dagger`: ``dagger.aux_weight``).
+
 Encoders: ``"cnn"`` is trained end to end with the head; ``"pretrained"`` takes its weights (and its
 architecture) from an encoder file of `learners/encoder_pretrain.py` (format `ENCODER_FORMAT`), optionally
 frozen. Frames enter as uint8 [.., H, W, 3] and are scaled to [−0.5, 0.5] inside the module.
@@ -26,13 +32,36 @@ import numpy as np
 import torch
 from torch import nn
 
-from dexray.actors.envs.g1_obs import ACTION_DIM, ACTION_NAMES, OBS_LAYOUT, PROPRIO_DIM
+from dexray.actors.envs.g1_obs import (
+    ACTION_DIM,
+    ACTION_NAMES,
+    OBS_LAYOUT,
+    PRIVILEGED_DIM,
+    PRIVILEGED_LAYOUT,
+    PROPRIO_DIM,
+    slices,
+)
 from dexray.cluster.errors import UserError
 from dexray.learners.networks import mlp
 
 STUDENT_FORMAT = "dexray-g1-student/1"
 ENCODER_FORMAT = "dexray-g1-encoder/1"
 ENCODERS, HISTORIES = ("cnn", "pretrained"), ("mlp", "stack", "lstm")
+AUX_TASK_ENTRIES = (
+    "stage", "holding", "place_target", "lift_target", "stand_target", "palms", "objects", "tables", "tray",
+)  # fmt: skip
+
+
+def aux_index(aux: str) -> np.ndarray:
+    """Indices into the privileged vector that the auxiliary head predicts (empty for ``"none"``)."""
+    if aux == "none":
+        return np.zeros(0, np.int64)
+    if aux == "all":
+        return np.arange(PRIVILEGED_DIM)
+    if aux == "task":
+        where = slices(PRIVILEGED_LAYOUT)
+        return np.concatenate([np.arange(where[k].start, where[k].stop) for k in AUX_TASK_ENTRIES])
+    raise UserError(f"aux must be one of ('none', 'task', 'all'), not {aux!r}")
 
 
 @dataclass
@@ -49,8 +78,10 @@ class StudentNetConfig:
     channels: list[int] = field(default_factory=lambda: [16, 32, 32, 64])  # stride-2 conv layers
     hidden: list[int] = field(default_factory=lambda: [256, 256])
     lstm_hidden: int = 256
+    aux: str = "none"  # auxiliary privileged-state head: "none" | "task" | "all" (training only)
 
     def validate(self) -> None:
+        aux_index(self.aux)
         if self.encoder not in ENCODERS:
             raise UserError(f"encoder must be one of {ENCODERS}, not {self.encoder!r}")
         if self.history not in HISTORIES:
@@ -153,6 +184,9 @@ class StudentPolicy(nn.Module):
             self.lstm = nn.LSTM(d, cfg.lstm_hidden, batch_first=True)
             head_in = cfg.lstm_hidden + d
         self.head = mlp([head_in, *cfg.hidden, cfg.action_dim], nn.ELU)
+        self.register_buffer("aux_index", torch.as_tensor(aux_index(cfg.aux)), persistent=False)
+        aux_sizes = [head_in, cfg.hidden[0], len(self.aux_index)]
+        self.aux_head = mlp(aux_sizes, nn.ELU) if cfg.aux != "none" else None
         self.feature_size = d
 
     def initial_state(self, batch: int):
@@ -188,6 +222,18 @@ class StudentPolicy(nn.Module):
         return f.reshape(*lead, -1)
 
     def forward(self, rgb, proprio, state=None):
+        x, state = self.history_features(rgb, proprio, state)
+        return torch.tanh(self.head(x)), state
+
+    def forward_with_aux(self, rgb, proprio):
+        """(action [B, T, A], predicted privileged entries [B, T, len(aux_index)]) from an empty history."""
+        if self.aux_head is None:
+            raise ValueError("this student has no auxiliary head (aux = 'none')")
+        x, _ = self.history_features(rgb, proprio)
+        return torch.tanh(self.head(x)), self.aux_head(x)
+
+    def history_features(self, rgb, proprio, state=None):
+        """The head's input [B, T, ·] (image features ⊕ proprio through the history model) and next state."""
         rgb, proprio = torch.as_tensor(rgb), torch.as_tensor(proprio, dtype=torch.float32)
         if proprio.shape[-1] != self.cfg.proprio_dim:
             raise UserError(
@@ -206,13 +252,29 @@ class StudentPolicy(nn.Module):
         else:
             h, new_state = self.lstm(z, self.initial_state(b) if state is None else state)
             x = torch.cat([h, z], dim=-1)
-        return torch.tanh(self.head(x)), new_state
+        return x, new_state
 
     @torch.no_grad()
     def step(self, rgb, proprio, state):
         """One control step: rgb [B, H, W, 3] uint8, proprio [B, P] → (action [B, A], next state)."""
         action, state = self(torch.as_tensor(rgb)[:, None], torch.as_tensor(proprio)[:, None], state)
         return action[:, 0], state
+
+
+def init_from_student(policy: StudentPolicy, path: str | Path) -> dict:
+    """Copy a student file's weights into ``policy`` (same encoder, history and sizes; the auxiliary head
+    may differ and then keeps its fresh weights): distilling on from a student with a new teacher or
+    loss. Returns the file's meta; one UserError line for a file of another network."""
+    from dexray.actors.envs.g1_files import read_npz
+
+    meta, arrays = read_npz(path, "dexray G1 student policy", STUDENT_FORMAT)
+    state = policy.state_dict()
+    body = [k for k in state if not k.startswith("aux_head.")]
+    if any(k not in arrays or arrays[k].shape != tuple(state[k].shape) for k in body):
+        raise UserError(f"{path}: its network is not this student's (encoder, history and sizes must match)")
+    keep = [k for k in state if k in arrays and arrays[k].shape == tuple(state[k].shape)]
+    policy.load_state_dict({**state, **{k: torch.as_tensor(arrays[k]) for k in keep}})
+    return meta
 
 
 def student_meta(policy: StudentPolicy, meta: dict | None = None) -> dict:

@@ -40,6 +40,14 @@ def teacher() -> TeacherPolicy:
     return TeacherPolicy.load(TEACHER_FILE) if TEACHER_FILE.is_file() else random_teacher()
 
 
+def _bands(rgb: np.ndarray) -> np.ndarray:
+    from dexray.actors.envs.g1_obs import PRIVILEGED_DIM
+
+    rows = rgb.astype(np.float32).mean(-1) / 255.0 - 0.5  # [T, N, H, W]
+    bands = rows.reshape(*rows.shape[:2], 8, -1).mean(-1)  # 8 horizontal bands
+    return 4 * np.tile(bands, (1, 1, PRIVILEGED_DIM // 8 + 1))[..., :PRIVILEGED_DIM]
+
+
 def synthetic_batch(t=16, n=4, size=32, seed=0) -> StudentBatch:
     """Labels a fixed function of proprio; env 0's episode ends at step 7 (a new one starts at 8)."""
     rng = np.random.default_rng(seed)
@@ -50,9 +58,12 @@ def synthetic_batch(t=16, n=4, size=32, seed=0) -> StudentBatch:
     done[7, 0] = True
     first = np.zeros((t, n), bool)
     first[0], first[8, 0] = True, True
+    rgb = rng.integers(0, 256, (t, n, size, size, 3), dtype=np.uint8)
     return StudentBatch(
-        rgb=rng.integers(0, 256, (t, n, size, size, 3), dtype=np.uint8),
+        rgb=rgb,
         proprio=proprio,
+        # a "simulator state" the frame shows: the mean brightness of each image row band
+        privileged=_bands(rgb),
         labels=labels,
         actions=labels.copy(),
         rewards=np.zeros((t, n), np.float32),
@@ -91,14 +102,57 @@ def test_learner_updates_reduce_the_mse_on_a_fixed_batch_and_its_state_round_tri
     assert all(isinstance(v, np.ndarray) for v in weights.values())
 
 
+def test_the_auxiliary_head_learns_the_privileged_entries_and_a_student_file_seeds_another(tmp_path):
+    import torch
+
+    from dexray.learners.student_nets import aux_index, init_from_student, load_student, save_student
+
+    torch.set_num_threads(1)
+    assert len(aux_index("task")) == 77 and len(aux_index("all")) == 89 and len(aux_index("none")) == 0
+    with pytest.raises(UserError, match="aux must be one of"):
+        tiny_net(aux="objects").validate()
+    learner = DAggerBC(tiny_net(aux="task"), DAggerConfig(batch_size=16, updates_per_batch=10), seed=0)
+    learner.add(synthetic_batch())
+    held = learner.dataset.sample(64)
+
+    rgb, proprio = torch.as_tensor(held["rgb"]), torch.as_tensor(held["proprio"])
+
+    def aux_mse() -> float:
+        with torch.no_grad():
+            _, aux = learner.policy.forward_with_aux(rgb, proprio)
+            target = torch.as_tensor(held["privileged"])[..., learner.policy.aux_index]
+            return float(((aux - target) ** 2).mean())
+
+    before = aux_mse()
+    for _ in range(6):
+        metrics = learner.update()
+    # the bands are a linear function of the frame: 60 Adam steps at lr 2e-4 measured 0.37 -> ~0.1
+    assert aux_mse() < 0.6 * before and np.isfinite(metrics["aux_loss"])
+    # the action head is the same function whether or not the auxiliary one runs
+    with torch.no_grad():
+        a1, _ = learner.policy(rgb, proprio)
+        a2, _ = learner.policy.forward_with_aux(rgb, proprio)
+    assert torch.equal(a1, a2)
+    path = save_student(tmp_path / "aux.npz", learner.policy, {"command": "test"})
+    assert load_student(path).aux_head is not None
+    # a plain student started from it: same actions, no auxiliary head
+    plain = DAggerBC(tiny_net(), DAggerConfig(), seed=3).policy
+    init_from_student(plain, path)
+    with torch.no_grad():
+        a3, _ = plain(rgb, proprio)
+    assert torch.allclose(a1, a3) and plain.aux_head is None
+    with pytest.raises(UserError, match="not this student's"):
+        init_from_student(DAggerBC(tiny_net(history_len=3), DAggerConfig(), seed=0).policy, path)
+
+
 def test_windows_never_cross_an_episode_end_and_the_aggregate_is_fifo_bounded():
     data = AggregateDataset(capacity_steps=48, seq_len=4, seed=0)
     b = synthetic_batch(t=16, n=4)
-    data.add(b.rgb, b.proprio, b.labels, b.terminated, b.first, b.student_driven)
+    data.add(b.rgb, b.proprio, b.labels, b.terminated, b.first, b.student_driven, b.privileged)
     assert data.size == 48 and data.count == 3  # 3 of the 4 segments fit: the oldest went first
     # segment 0 is env 1 now (env 0 was dropped); refill so env 0's segment is in again
     data.add(b.rgb[:, :1], b.proprio[:, :1], b.labels[:, :1], b.terminated[:, :1], b.first[:, :1],
-             b.student_driven[:, :1])  # fmt: skip
+             b.student_driven[:, :1], b.privileged[:, :1])  # fmt: skip
     assert data.size == 48
     newest = (data.next - 1) % data.count
     # env 0 ends its episode at step 7: starts 5, 6, 7 would put that end inside the window
