@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from dexray.actors.envs.g1_obs import PRIVILEGED_DIM, PRIVILEGED_LAYOUT, slices
 from dexray.cluster.errors import UserError
 
 
@@ -156,8 +157,6 @@ class AggregateDataset:
     def load_state_dict(self, state: dict) -> None:
         arrays, valid = dict(state["arrays"]), state["valid"]
         if arrays and "privileged" not in arrays:  # a checkpoint from before the auxiliary targets
-            from dexray.actors.envs.g1_obs import PRIVILEGED_DIM
-
             arrays["privileged"] = np.zeros((*arrays["labels"].shape[:2], PRIVILEGED_DIM), np.float32)
         self.arrays, self.valid, self.count, self.next = {}, None, 0, 0
         if valid is not None and len(valid):
@@ -187,6 +186,11 @@ class DAggerBC:
         )
         self.dataset = AggregateDataset(self.cfg.capacity, self.cfg.seq_len, seed=seed)
         self.updates = 0
+        # where the object-to-pick's position (heading frame, m) sits in the auxiliary prediction
+        objects = slices(PRIVILEGED_LAYOUT)["objects"]  # roles held, pick, third; 12 entries each
+        pick = np.arange(objects.start + 12, objects.start + 15)
+        index = self.policy.aux_index.numpy()
+        self.pick_position = np.flatnonzero(np.isin(index, pick)) if np.isin(pick, index).all() else []
 
     def add(self, batch) -> None:
         """Aggregate a rollout batch (`actors.student_rollout.StudentBatch`)."""
@@ -196,8 +200,8 @@ class DAggerBC:
         )  # fmt: skip
 
     def _errors(self, windows: dict[str, np.ndarray]) -> tuple[Tensor, Tensor, Tensor | None]:
-        """Per-step action MSE ``[B, T]``, the loss mask (see the module doc) and the per-step auxiliary
-        MSE ``[B, T]`` (None without an auxiliary head)."""
+        """Per-step action MSE ``[B, T]``, the loss mask (see the module doc) and the auxiliary head's
+        squared errors ``[B, T, len(aux_index)]`` (None without an auxiliary head)."""
         rgb, proprio = torch.as_tensor(windows["rgb"]), torch.as_tensor(windows["proprio"])
         aux_error = None
         if self.policy.aux_head is None:
@@ -205,7 +209,7 @@ class DAggerBC:
         else:
             action, aux = self.policy.forward_with_aux(rgb, proprio)
             target = torch.as_tensor(windows["privileged"])[..., self.policy.aux_index]
-            aux_error = ((aux - target) ** 2).mean(-1)
+            aux_error = (aux - target) ** 2
         per_step = ((action - torch.as_tensor(windows["labels"])) ** 2).mean(-1)
         positions = torch.arange(per_step.shape[1])[None, :]
         starts = torch.as_tensor(windows["starts_episode"])[:, None]
@@ -216,7 +220,7 @@ class DAggerBC:
         self.policy.train()
         per_step, mask, aux_error = self._errors(windows)
         loss = (per_step * mask).sum() / mask.sum()
-        aux_loss = None if aux_error is None else (aux_error * mask).sum() / mask.sum()
+        aux_loss = None if aux_error is None else (aux_error.mean(-1) * mask).sum() / mask.sum()
         total = loss if aux_loss is None else loss + self.cfg.aux_weight * aux_loss
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
@@ -233,6 +237,9 @@ class DAggerBC:
             }
             if aux_loss is not None:
                 out["aux_loss"] = float(aux_loss)
+                if len(self.pick_position):  # how well the frame locates the object to pick up
+                    sq = aux_error[..., self.pick_position].sum(-1)
+                    out["aux_pick_position_rmse_m"] = float(((sq * mask).sum() / mask.sum()).sqrt())
             for name, m in (("loss_teacher_driven", teacher), ("loss_student_driven", driven)):
                 out[name] = float((per_step * m).sum() / m.sum()) if m.sum() > 0 else math.nan
         return out

@@ -128,6 +128,7 @@ def test_the_auxiliary_head_learns_the_privileged_entries_and_a_student_file_see
         metrics = learner.update()
     # the bands are a linear function of the frame: 60 Adam steps at lr 2e-4 measured 0.37 -> ~0.1
     assert aux_mse() < 0.6 * before and np.isfinite(metrics["aux_loss"])
+    assert metrics["aux_pick_position_rmse_m"] > 0
     # the action head is the same function whether or not the auxiliary one runs
     with torch.no_grad():
         a1, _ = learner.policy(rgb, proprio)
