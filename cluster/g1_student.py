@@ -11,6 +11,11 @@ so far. Collection k + 1 is launched with the weights before update k, so sampli
 (the student acting is one collection behind; DAgger is off-policy, the aggregate holds older policies'
 data anyway).
 
+With ``student.aux`` the learner also regresses the privileged task state (object, table, target and
+palm positions, the stage) from the student's history feature, labelled by the simulator on every step
+(`learners.dagger`); ``init_student`` starts the network from an earlier student file, so a student can
+be distilled on with a new teacher or loss without starting over.
+
 Every row of metrics.csv (x: env samples) has the loss (also split by who drove), the dataset size, and
 the cycle success, cycles and stage reached of the last `episode_window` finished student-driven and
 teacher-driven episodes. Checkpoints every `checkpoint_every` collections hold the learner, the aggregated
