@@ -209,6 +209,7 @@ def test_worker_shapes_and_labels_are_the_teachers_action_on_the_same_observatio
     for t in range(steps):
         np.testing.assert_array_equal(b.rgb[t, 0], obs["rgb"])
         np.testing.assert_allclose(b.proprio[t, 0], obs["proprio"], atol=1e-6)
+        np.testing.assert_allclose(b.privileged[t, 0], obs["privileged"], atol=1e-6)
         np.testing.assert_allclose(b.labels[t, 0], pol.act(teacher_obs(obs)), atol=1e-5)
         obs, *_ = replay.step(b.actions[t, 0])
     np.testing.assert_array_equal(b.actions[:, 0], b.labels[:, 0])
@@ -297,7 +298,7 @@ def test_a_tiny_train_on_the_local_cluster_checkpoints_and_resumes(tmp_path):
         steps_per_collection=8,
         total_env_steps=48,
         checkpoint_every=2,
-        student=tiny_net(),
+        student=tiny_net(aux="task"),  # the privileged targets travel from the workers to the loss
     )
     cfg.env.max_cycles, cfg.env.max_seconds = 1, 2.0
     run, student_path, _ = train_student(cfg, run_root=str(tmp_path))
@@ -305,6 +306,7 @@ def test_a_tiny_train_on_the_local_cluster_checkpoints_and_resumes(tmp_path):
     assert cols["step"].tolist() == [16, 32, 48]
     assert (cols["train/student_driven_steps"] == 0.5).all()
     assert np.isfinite(cols["train/loss"]).all() and np.isfinite(cols["episode/student_cycle_success"][-1])
+    assert np.isfinite(cols["train/aux_loss"]).all() and (cols["train/aux_pick_position_rmse_m"] > 0).all()
     assert (
         cols["train/policy_lag_updates"][1:] == cfg.dagger.updates_per_batch
     ).all()  # one collection behind
