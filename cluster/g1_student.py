@@ -221,6 +221,11 @@ def train_student(
     env_kwargs = cfg.env.checked_env_kwargs()
     vision = vision_config(cfg.dr, cfg.student.image_size, cfg.vision)
     torch.set_num_threads(1)
+    learner = DAggerBC(cfg.student, cfg.dagger, seed=cfg.seed)
+    if cfg.init_student and not resume:  # a bad file is one line before a run directory exists
+        from dexray.learners.student_nets import init_from_student
+
+        init_from_student(learner.policy, cfg.init_student)
     state = None
     if resume:
         run, state = resume_run(resume)
@@ -230,11 +235,6 @@ def train_student(
             raise UserError(f"{resume}: {e}") from None
     else:
         run = RunDir.create("g1-student", cfg.name, root=run_root)
-    learner = DAggerBC(cfg.student, cfg.dagger, seed=cfg.seed)
-    if cfg.init_student and state is None:
-        from dexray.learners.student_nets import init_from_student
-
-        init_from_student(learner.policy, cfg.init_student)
     prog = {"env_steps": 0, "collections": 0, "student_window": [], "teacher_window": []}
     if state is not None:
         learner.load_state_dict(state["learner"])

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dexray.actors.envs.g1_obs import PRIVILEGED_DIM, PRIVILEGED_LAYOUT, slices
+from dexray.actors.envs.g1_obs import PICK_OBJECT_POSITION, PRIVILEGED_DIM
 from dexray.cluster.errors import UserError
 
 
@@ -186,11 +186,9 @@ class DAggerBC:
         )
         self.dataset = AggregateDataset(self.cfg.capacity, self.cfg.seq_len, seed=seed)
         self.updates = 0
-        # where the object-to-pick's position (heading frame, m) sits in the auxiliary prediction
-        objects = slices(PRIVILEGED_LAYOUT)["objects"]  # roles held, pick, third; 12 entries each
-        pick = np.arange(objects.start + 12, objects.start + 15)
-        index = self.policy.aux_index.numpy()
-        self.pick_position = np.flatnonzero(np.isin(index, pick)) if np.isin(pick, index).all() else []
+        # where the object-to-pick's position sits in the auxiliary prediction (empty if not predicted)
+        pick = np.arange(PICK_OBJECT_POSITION.start, PICK_OBJECT_POSITION.stop)
+        self.pick_position = np.flatnonzero(np.isin(self.policy.aux_index.numpy(), pick))
 
     def add(self, batch) -> None:
         """Aggregate a rollout batch (`actors.student_rollout.StudentBatch`)."""

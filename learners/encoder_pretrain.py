@@ -259,7 +259,7 @@ def probe_targets(privileged: np.ndarray) -> dict[str, np.ndarray]:
     """The regression targets of the probe, and the stage label."""
     o = L.slices(L.PRIVILEGED_LAYOUT)["objects"].start
     return {
-        "pick_object_pos": privileged[:, o + 12 : o + 15],
+        "pick_object_pos": privileged[:, L.PICK_OBJECT_POSITION],
         "held_object_pos": privileged[:, o : o + 3],
         "table_edges": np.concatenate(
             [privileged[:, _TABLES : _TABLES + 3], privileged[:, _TABLES + 5 : _TABLES + 8]], 1

@@ -338,3 +338,17 @@ def test_a_teacher_file_of_another_layout_is_one_line_and_a_nonzero_exit(tmp_pat
     assert code == 2 and len(lines) == 1 and lines[0].startswith("error: "), lines
     assert "observation layout 'dexray-g1-placepick-obs-v0'" in lines[0]
     assert not (tmp_path / "g1-student").exists()  # refused before a run directory or the cluster exists
+
+
+def test_an_init_student_of_another_network_is_one_line_before_a_run_directory(tmp_path, capsys, monkeypatch):
+    import torch
+
+    from dexray.learners.student_nets import StudentPolicy, save_student
+
+    teacher_path = random_teacher().save(tmp_path / "teacher.npz")
+    other = save_student(tmp_path / "small.npz", StudentPolicy(tiny_net()), {"command": "test"})
+    torch.set_num_threads(1)
+    args = ["g1", "student", "train", "--teacher", str(teacher_path), "--init-student", str(other)]
+    code, lines = dexray_cli([*args, "--run-root", str(tmp_path)], capsys, monkeypatch)
+    assert code == 2 and len(lines) == 1 and "not this student's" in lines[0], lines
+    assert not (tmp_path / "g1-student").exists()

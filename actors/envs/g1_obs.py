@@ -120,6 +120,14 @@ def slices(layout) -> dict[str, slice]:
     return out
 
 
+def _pick_object_position() -> slice:
+    objects = slices(PRIVILEGED_LAYOUT)["objects"]  # roles held, pick, third; 12 entries each
+    return slice(objects.start + 12, objects.start + 15)
+
+
+PICK_OBJECT_POSITION = _pick_object_position()  # in the privileged vector: the object to pick up, m
+
+
 def teacher_slices() -> dict[str, slice]:
     """Name → slice in the teacher's flat vector (proprio entries, then privileged ones)."""
     out = slices(PROPRIO_LAYOUT)
