@@ -43,6 +43,9 @@ class DAggerConfig:
     capacity: int = 20_000  # env steps kept in the aggregated dataset (oldest dropped first)
     updates_per_batch: int = 4  # gradient steps per `update(batch)`
     aux_weight: float = 0.5  # weight of the auxiliary privileged-state MSE (with student.aux ≠ "none")
+    # env steps aggregated before the first gradient step: a student started from an earlier file
+    # (`--init-student`) or resumed without its dataset would otherwise overfit its first few batches
+    warmup_steps: int = 0
 
     def resolved(self, net_cfg) -> DAggerConfig:
         """A copy with the automatic window length and burn-in filled in for the student's history head."""
@@ -56,6 +59,8 @@ class DAggerConfig:
             raise UserError("dagger: lr > 0, batch_size ≥ 1, seq_len ≥ 1 and updates_per_batch ≥ 0 required")
         if self.aux_weight < 0:
             raise UserError(f"dagger.aux_weight must be ≥ 0, not {self.aux_weight}")
+        if self.warmup_steps < 0:
+            raise UserError(f"dagger.warmup_steps must be ≥ 0, not {self.warmup_steps}")
         if not 0 <= self.burn_in < self.seq_len:
             raise UserError(
                 f"dagger.burn_in must be in [0, seq_len) = [0, {self.seq_len}), not {self.burn_in}"
@@ -243,11 +248,13 @@ class DAggerBC:
         return out
 
     def update(self, batch=None) -> dict[str, float]:
-        """Aggregate ``batch`` (if given), then `updates_per_batch` steps on windows drawn from all data."""
+        """Aggregate ``batch`` (if given), then `updates_per_batch` steps on windows drawn from all data
+        (none while the aggregate holds fewer than `warmup_steps`)."""
         if batch is not None:
             self.add(batch)
         sums: dict[str, list[float]] = {}
-        for _ in range(self.cfg.updates_per_batch):
+        n_updates = self.cfg.updates_per_batch if self.dataset.size >= self.cfg.warmup_steps else 0
+        for _ in range(n_updates):
             windows = self.dataset.sample(self.cfg.batch_size)
             if windows is None:
                 break

@@ -102,6 +102,21 @@ def test_learner_updates_reduce_the_mse_on_a_fixed_batch_and_its_state_round_tri
     assert all(isinstance(v, np.ndarray) for v in weights.values())
 
 
+def test_no_gradient_step_is_taken_before_the_aggregate_holds_warmup_steps():
+    import torch
+
+    torch.set_num_threads(1)
+    learner = DAggerBC(tiny_net(), DAggerConfig(batch_size=16, updates_per_batch=3, warmup_steps=100), seed=0)
+    before = {k: v.copy() for k, v in learner.get_weights().items()}
+    metrics = learner.update(synthetic_batch())  # 64 env steps < 100: aggregate only
+    assert metrics["updates"] == 0 and metrics["dataset_steps"] == 64 and "loss" not in metrics
+    assert all(np.array_equal(before[k], v) for k, v in learner.get_weights().items())
+    metrics = learner.update(synthetic_batch())  # 128 ≥ 100: training starts
+    assert metrics["updates"] == 3 and np.isfinite(metrics["loss"])
+    with pytest.raises(UserError, match="warmup_steps"):
+        DAggerBC(tiny_net(), DAggerConfig(warmup_steps=-1))
+
+
 def test_the_auxiliary_head_learns_the_privileged_entries_and_a_student_file_seeds_another(tmp_path):
     import torch
 
