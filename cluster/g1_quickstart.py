@@ -1,10 +1,13 @@
-"""The quickstart's G1 segment: the shipped teacher runs a place–pick cycle on the simulated G1 rig.
+"""The quickstart's G1 segment: the shipped teacher, then the shipped vision student, on the simulated
+G1 rig.
 
 No training: `assets/policies/g1_teacher_bc.npz` (the BC teacher; assets/policies/README.md) drives the
 Zenoh-linked rig through its sim-only privileged channel while the plant renders the head camera in the
-held-out look and the recorder writes every channel, images included, to MCAP. A PNG shows what the
-vision student sees: the head camera with the randomisation off, under three training draws, and in the
-rig's look. About a minute on two cores; ``quickstart`` calls ``g1_segment(run_root)``.
+held-out look and the recorder writes every channel, images included, to MCAP. Then the shipped student
+(`assets/policies/g1_student.npz`) attempts a cycle from the camera frames and proprioception alone, in
+the same held-out look, recorded as well. A PNG shows what the student sees: the head camera with the
+randomisation off, under three training draws, and in the rig's look. About two minutes on two cores;
+``quickstart`` calls ``g1_segment(run_root)``.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from pathlib import Path
 from dexray.cluster.errors import UserError
 
 SHIPPED_TEACHER = Path(__file__).resolve().parents[1] / "assets" / "policies" / "g1_teacher_bc.npz"
+SHIPPED_STUDENT = SHIPPED_TEACHER.with_name("g1_student.npz")
+HIL_KEYS = ("cycles_attempted", "cycles_succeeded", "consecutive_cycles", "cycle_time_s", "episodes")
 
 
 def plot_student_views(path: Path, seed: int = 0) -> Path:
@@ -39,35 +44,52 @@ def plot_student_views(path: Path, seed: int = 0) -> Path:
     return save_figure(fig, path)
 
 
-def g1_segment(run_root: str = "runs", cycles: int = 1, seed: int = 0) -> Path:
+def g1_segment(run_root: str = "runs", cycles: int = 1, seed: int = 0, student: bool = True) -> Path:
     from dexray.cluster.g1_hil import run_g1_hil
     from dexray.cluster.rundir import RunDir, atomic_write_text
 
-    if not SHIPPED_TEACHER.is_file():
-        raise UserError(f"the shipped G1 teacher is missing ({SHIPPED_TEACHER})")
+    policies = [("teacher", SHIPPED_TEACHER)] + ([("student", SHIPPED_STUDENT)] if student else [])
+    for who, path in policies:
+        if not path.is_file():
+            raise UserError(f"the shipped G1 {who} is missing ({path})")
     run = RunDir.create("g1", "quickstart-rig", root=run_root)
-    record = run.recordings_dir / "rig.mcap"
-    print(f"[g1] the shipped teacher attempts {cycles} place–pick cycle(s) on the G1 rig over Zenoh")
-    result = run_g1_hil(SHIPPED_TEACHER, cycles, seed=seed, record=record)
-    atomic_write_text(run.path / "hil.json", json.dumps(result, indent=2) + "\n")
+    lines = ["# G1 quickstart: the shipped teacher and student on the rig", ""]
+    for who, path in policies:
+        record = run.recordings_dir / ("rig.mcap" if who == "teacher" else f"rig-{who}.mcap")
+        print(f"[g1] the shipped {who} attempts {cycles} place–pick cycle(s) on the G1 rig over Zenoh")
+        # the student gets one episode: its first visit to the table, then the counted cycle(s)
+        result = run_g1_hil(
+            path, cycles, seed=seed, record=record, max_episodes=1 if who == "student" else None
+        )
+        name = "hil.json" if who == "teacher" else f"hil-{who}.json"
+        atomic_write_text(run.path / name, json.dumps(result, indent=2) + "\n")
+        summary = {k: result[k] for k in HIL_KEYS}
+        what = (
+            "BC teacher; sim-only privileged channel"
+            if who == "teacher"
+            else "vision student: RGB + proprioception"
+        )
+        lines += [
+            f"## {who}",
+            "",
+            f"- policy: `{path}` ({what})",
+            *[f"- {k}: {v}" for k, v in summary.items()],
+            *[
+                f"- episode {i + 1}: stage {r['stage']} reached, ended by {r['ended_by']}"
+                + (
+                    f" ({r['failure']}{', first visit' if r['bootstrap_failed'] else ''})"
+                    if r["failure"]
+                    else ""
+                )
+                for i, r in enumerate(result["per_episode"])
+            ],
+            f"- safety: {result['safety']}",
+            f"- recording: `{record}` ({sum(result['channels'].values())} messages on "
+            f"{len(result['channels'])} channels, camera frames included; open in Foxglove)",
+            "",
+        ]
+        print(json.dumps(summary, indent=2))
     views = plot_student_views(run.plots_dir / "student_views.png", seed=seed)
-    keys = ("cycles_attempted", "cycles_succeeded", "consecutive_cycles", "cycle_time_s", "episodes")
-    summary = {k: result[k] for k in keys}
-    atomic_write_text(
-        run.report_path,
-        "\n".join(
-            [
-                "# G1 quickstart: the shipped teacher on the rig",
-                "",
-                f"- policy: `{SHIPPED_TEACHER}` (BC teacher; sim-only privileged channel)",
-                *[f"- {k}: {v}" for k, v in summary.items()],
-                f"- safety: {result['safety']}",
-                f"- recording: `{record}` ({sum(result['channels'].values())} messages on "
-                f"{len(result['channels'])} channels, camera frames included; open in Foxglove)",
-                f"- the student's view: `{views}`",
-                "",
-            ]
-        ),
-    )
-    print(json.dumps(summary, indent=2))
+    lines += [f"- the student's view: `{views}`", ""]
+    atomic_write_text(run.report_path, "\n".join(lines))
     return run.path

@@ -97,7 +97,7 @@ def quickstart(
     if g1:
         from dexray.cluster.g1_quickstart import g1_segment
 
-        print("[6/6] G1: the shipped teacher through a place–pick cycle on the simulated G1 rig")
+        print("[6/6] G1: the shipped teacher, then the vision student, on the simulated G1 rig")
         g1_run = g1_segment(run_root)
     print(f"\ndone in {time.monotonic() - start:.0f} s. Everything is in {run.path}:")
     for path in (
@@ -111,5 +111,5 @@ def quickstart(
     if piano_run is not None:
         print(f"  {piano_run} (piano: report.md, plots/raster_twinkle.png, recordings/stage1.mcap)")
     if g1_run is not None:
-        print(f"  {g1_run} (G1: report.md, hil.json, plots/student_views.png, recordings/rig.mcap)")
+        print(f"  {g1_run} (G1: report.md, hil.json, hil-student.json, plots/student_views.png, recordings/)")
     return run.path

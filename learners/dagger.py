@@ -26,6 +26,7 @@ from torch import Tensor
 
 from dexray.actors.envs.g1_obs import PICK_OBJECT_POSITION, PRIVILEGED_DIM
 from dexray.cluster.errors import UserError
+from dexray.learners.image_augment import augment_frames
 
 
 @dataclass
@@ -46,6 +47,9 @@ class DAggerConfig:
     # env steps aggregated before the first gradient step: a student started from an earlier file
     # (`--init-student`) or resumed without its dataset would otherwise overfit its first few batches
     warmup_steps: int = 0
+    # augmentation of every sampled window (`learners.image_augment`): shift in px, colour jitter strength
+    augment_shift_px: int = 0
+    augment_colour: float = 0.0
 
     def resolved(self, net_cfg) -> DAggerConfig:
         """A copy with the automatic window length and burn-in filled in for the student's history head."""
@@ -61,6 +65,8 @@ class DAggerConfig:
             raise UserError(f"dagger.aux_weight must be ≥ 0, not {self.aux_weight}")
         if self.warmup_steps < 0:
             raise UserError(f"dagger.warmup_steps must be ≥ 0, not {self.warmup_steps}")
+        if self.augment_shift_px < 0 or not 0 <= self.augment_colour <= 5:
+            raise UserError("dagger.augment_shift_px must be ≥ 0 and dagger.augment_colour in [0, 5]")
         if not 0 <= self.burn_in < self.seq_len:
             raise UserError(
                 f"dagger.burn_in must be in [0, seq_len) = [0, {self.seq_len}), not {self.burn_in}"
@@ -191,6 +197,7 @@ class DAggerBC:
         )
         self.dataset = AggregateDataset(self.cfg.capacity, self.cfg.seq_len, seed=seed)
         self.updates = 0
+        self.augment_rng = torch.Generator().manual_seed(seed)
         # where the object-to-pick's position sits in the auxiliary prediction (empty if not predicted)
         pick = np.arange(PICK_OBJECT_POSITION.start, PICK_OBJECT_POSITION.stop)
         self.pick_position = np.flatnonzero(np.isin(self.policy.aux_index.numpy(), pick))
@@ -202,10 +209,15 @@ class DAggerBC:
             batch.student_driven, batch.privileged,
         )  # fmt: skip
 
-    def _errors(self, windows: dict[str, np.ndarray]) -> tuple[Tensor, Tensor, Tensor | None]:
+    def _errors(
+        self, windows: dict[str, np.ndarray], augment: bool = False
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
         """Per-step action MSE ``[B, T]``, the loss mask (see the module doc) and the auxiliary head's
         squared errors ``[B, T, len(aux_index)]`` (None without an auxiliary head)."""
         rgb, proprio = torch.as_tensor(windows["rgb"]), torch.as_tensor(windows["proprio"])
+        if augment:
+            c = self.cfg
+            rgb = augment_frames(rgb, c.augment_shift_px, c.augment_colour, self.augment_rng)
         aux_error = None
         if self.policy.aux_head is None:
             action, _ = self.policy(rgb, proprio)
@@ -221,7 +233,7 @@ class DAggerBC:
     def train_step(self, windows: dict[str, np.ndarray]) -> dict[str, float]:
         """One Adam step on ``windows`` (`AggregateDataset.sample`); returns loss split by who drove."""
         self.policy.train()
-        per_step, mask, aux_error = self._errors(windows)
+        per_step, mask, aux_error = self._errors(windows, augment=True)
         loss = (per_step * mask).sum() / mask.sum()
         aux_loss = None if aux_error is None else (aux_error.mean(-1) * mask).sum() / mask.sum()
         total = loss if aux_loss is None else loss + self.cfg.aux_weight * aux_loss
@@ -280,6 +292,7 @@ class DAggerBC:
             "policy": self.policy.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "updates": self.updates,
+            "augment_rng": self.augment_rng.get_state(),
         }
         if include_dataset:
             state["dataset"] = self.dataset.state_dict()
@@ -289,5 +302,7 @@ class DAggerBC:
         self.policy.load_state_dict(state["policy"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.updates = int(state["updates"])
+        if "augment_rng" in state:  # checkpoints from before augmentation lack it
+            self.augment_rng.set_state(state["augment_rng"])
         if "dataset" in state:
             self.dataset.load_state_dict(state["dataset"])

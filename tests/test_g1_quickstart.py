@@ -1,4 +1,5 @@
-"""The quickstart's G1 segment: the student-view picture, and (slow) the shipped teacher on the rig."""
+"""The quickstart's G1 segment: the student-view picture, and (slow) the shipped teacher and student on
+the rig."""
 
 import json
 
@@ -29,3 +30,7 @@ def test_segment_runs_a_cycle_on_the_rig(tmp_path):
     assert result["safety"]["state"] == "ok"
     assert (run / "recordings" / "rig.mcap").stat().st_size > 0 and len(result["channels"]) == 8
     assert (run / "plots" / "student_views.png").is_file() and (run / "report.md").is_file()
+    student = json.loads((run / "hil-student.json").read_text())
+    assert student["policy_kind"] == "student" and student["episodes"] == 1
+    assert student["safety"]["state"] == "ok" and student["channels"]["dexray/g1/camera/rgb"] > 100
+    assert "## student" in (run / "report.md").read_text()

@@ -78,11 +78,12 @@ def synthetic_batch(t=16, n=4, size=32, seed=0) -> StudentBatch:
 # Learner
 
 
-def test_learner_updates_reduce_the_mse_on_a_fixed_batch_and_its_state_round_trips():
+@pytest.mark.parametrize("augment", [{}, {"augment_shift_px": 2, "augment_colour": 1.0}])
+def test_learner_updates_reduce_the_mse_on_a_fixed_batch_and_its_state_round_trips(augment):
     import torch
 
     torch.set_num_threads(1)
-    learner = DAggerBC(tiny_net(), DAggerConfig(batch_size=16, updates_per_batch=10), seed=0)
+    learner = DAggerBC(tiny_net(), DAggerConfig(batch_size=16, updates_per_batch=10, **augment), seed=0)
     assert learner.cfg.lr == 2e-4 and learner.cfg.seq_len == 4 and learner.cfg.burn_in == 1  # stack K = 2
     learner.add(synthetic_batch())
     held = learner.dataset.sample(64)
