@@ -370,6 +370,8 @@ def summarize_episodes(rows: list[dict]) -> dict:
         "consecutive_cycles_max": float(cycles.max()),
         "cycle_time_s": float(np.mean(times)) if times else math.nan,
         "bootstrap_failures": float(sum(r["bootstrap_failed"] for r in rows)),
+        # the fresh start's first visit (walk, grasp, lift, turn) done: the counted cycles can begin
+        "first_visit_success": float(np.mean([not r["bootstrap_failed"] for r in rows])),
         "episode_success": float(np.mean([not r["failed"] for r in rows])),
         "stage_reached_mean": float(np.mean([r.get("stage_reached", math.nan) for r in rows])),
         "failures": failure_counts(rows),

@@ -53,7 +53,8 @@ def test_every_variant_is_a_valid_config_that_fits_two_cores_and_differs_from_th
 
 def test_the_table_reads_the_evaluations_and_leaves_gaps_for_what_did_not_run(ablations, tmp_path):
     def write_eval(name, look, episodes, bootstrap_failures, stage):
-        m = {"episodes": episodes, "bootstrap_failures": bootstrap_failures, "stage_reached_mean": stage}
+        first = 1 - bootstrap_failures / episodes
+        m = {"episodes": episodes, "first_visit_success": first, "stage_reached_mean": stage}
         (tmp_path / f"eval-{name}-{look}.json").write_text(json.dumps({**m, "cycle_success": math.nan}))
 
     write_eval("base", "full", 10, 3, 4.5)

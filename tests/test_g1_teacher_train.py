@@ -84,6 +84,7 @@ def test_cycle_success_counts_cycles_over_attempts():
     s = summarize_episodes(rows)
     assert s["cycle_success"] == pytest.approx(0.8) and s["consecutive_cycles_max"] == 3
     assert s["cycle_time_s"] == pytest.approx(17.0) and s["bootstrap_failures"] == 1
+    assert s["first_visit_success"] == pytest.approx(2 / 3)
     assert s["episode_success"] == pytest.approx(1 / 3)
 
 

@@ -75,12 +75,11 @@ def eval_summary(path: Path) -> dict[str, float]:
     if not path.is_file():
         return {}
     m = json.loads(path.read_text())
-    n = m["episodes"]
     return {
-        "first_visits": (n - m["bootstrap_failures"]) / n,
+        "first_visits": m["first_visit_success"],
         "stage_reached": m["stage_reached_mean"],
         "cycle_success": m["cycle_success"],
-        "episodes": n,
+        "episodes": m["episodes"],
     }
 
 
