@@ -89,7 +89,10 @@ def eval_cmd(
     episodes: int = typer.Option(10, "--episodes", help="Fresh-start episodes."),
     cycles: int = typer.Option(3, "--cycles", help="Cycles per episode (one long episode: e.g. 20)."),
     dr: str = typer.Option(
-        "rig", "--dr", help="Visual look: rig (held out), full, off or without:<category>[,...]."
+        "rig",
+        "--dr",
+        help="Visual look: rig (held out), full, off, without:<category>[,...] (training look without those) "
+        "or rig-without:<category>[,...] (the rig's look with those nominal: where a look gap comes from).",
     ),
     seed: int = typer.Option(10_000, "--seed", help="Seed of the first episode (episode k uses seed + k)."),
     json_out: Path = typer.Option(None, "--json", help="Write the metrics here as JSON."),

@@ -204,6 +204,19 @@ def test_full_randomisation_restores_exactly_and_categories_draw_independently(s
     assert 500 <= p_full["lighting"]["intensity"] <= 2000
 
 
+def test_the_rig_look_without_a_category_keeps_that_category_nominal(scene):
+    m = scene.model
+    dr = VisualRandomizer(m, VisualDRConfig.rig())
+    nominal = {f: v.copy() for f, v in dr.nominal.items()}
+    dr.apply(np.random.default_rng(0))
+    rig_rgba, rig_light = m.geom_rgba.copy(), m.light_diffuse.copy()
+    assert not np.array_equal(rig_rgba, nominal["geom_rgba"])
+    dr.cfg = VisualDRConfig.from_dict("rig-without:material")
+    dr.apply(np.random.default_rng(1))  # the rig's look does not depend on the generator
+    assert np.array_equal(m.geom_rgba, nominal["geom_rgba"]) and np.array_equal(m.light_diffuse, rig_light)
+    dr.restore()
+
+
 def test_lighting_maps_dome_intensity_to_a_gain(scene):
     m = scene.model
     dr = VisualRandomizer(m, VisualDRConfig.off())
@@ -311,6 +324,12 @@ def test_configs_presets_and_bad_options():
         "table",
     )
     assert VisualDRConfig.from_dict("rig").look == "rig"
+    rig_part = VisualDRConfig.from_dict("rig-without:material")
+    assert (
+        rig_part.look == "rig" and "material" not in rig_part.enabled() and "lighting" in rig_part.enabled()
+    )
+    with pytest.raises(UserError, match="unknown visual DR preset"):
+        VisualDRConfig.from_dict("rig-with:material")
     with pytest.raises(UserError, match="colour"):
         VisualDRConfig.full().without("colour")
     with pytest.raises(UserError, match="image_sise"):

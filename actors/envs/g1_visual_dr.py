@@ -163,7 +163,9 @@ class VisualDRConfig:
 
     @classmethod
     def from_dict(cls, d: dict | VisualDRConfig | str | None) -> VisualDRConfig:
-        """From a dict of fields, or one of "full", "off", "rig", "without:<cat>[,<cat>]"."""
+        """From a dict of fields, or one of "full", "off", "rig", "without:<cat>[,<cat>]" (the training
+        look without those categories: the ablations) or "rig-without:<cat>[,<cat>]" (the rig's look with
+        those categories nominal: which part of the look gap a student fails on)."""
         if d is None:
             return cls()
         if isinstance(d, cls):
@@ -171,9 +173,13 @@ class VisualDRConfig:
         if isinstance(d, str):
             if d in ("full", "off", "rig"):
                 return getattr(cls, d)()
-            if d.startswith("without:"):
-                return cls().without(*[c for c in d[len("without:") :].split(",") if c])
-            raise UserError(f"unknown visual DR preset {d!r}; use full, off, rig or without:<category>")
+            for prefix, base in (("without:", cls), ("rig-without:", cls.rig)):
+                if d.startswith(prefix):
+                    return base().without(*[c for c in d[len(prefix) :].split(",") if c])
+            raise UserError(
+                f"unknown visual DR preset {d!r}; "
+                "use full, off, rig, without:<category> or rig-without:<category>"
+            )
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - known)
         if unknown:
