@@ -75,7 +75,7 @@ def g1_segment(run_root: str = "runs", cycles: int = 1, seed: int = 0, student: 
             f"- policy: `{path}` ({what})",
             *[f"- {k}: {v}" for k, v in summary.items()],
             *[
-                f"- episode {i + 1}: stage {r['stage']} reached, ended by {r['ended_by']}"
+                f"- episode {i + 1}: ended by {r['ended_by']} in stage {r['stage']}"
                 + (
                     f" ({r['failure']}{', first visit' if r['bootstrap_failed'] else ''})"
                     if r["failure"]
