@@ -44,45 +44,37 @@ def plot_student_views(path: Path, seed: int = 0) -> Path:
     return save_figure(fig, path)
 
 
+def _episode_line(i: int, row: dict) -> str:
+    how = f" ({row['failure']}{', first visit' if row['bootstrap_failed'] else ''})" if row["failure"] else ""
+    return f"- episode {i + 1}: ended by {row['ended_by']} in stage {row['stage']}{how}"
+
+
 def g1_segment(run_root: str = "runs", cycles: int = 1, seed: int = 0, student: bool = True) -> Path:
     from dexray.cluster.g1_hil import run_g1_hil
     from dexray.cluster.rundir import RunDir, atomic_write_text
 
-    policies = [("teacher", SHIPPED_TEACHER)] + ([("student", SHIPPED_STUDENT)] if student else [])
-    for who, path in policies:
+    # who, policy, file suffix, what it sees, episodes (None: as many as the cycles need; the student
+    # gets one: its first visit to the table, then the counted cycles)
+    segments = [("teacher", SHIPPED_TEACHER, "", "BC teacher; sim-only privileged channel", None)]
+    if student:
+        segments.append(("student", SHIPPED_STUDENT, "-student", "vision student: RGB + proprioception", 1))
+    for who, path, *_ in segments:
         if not path.is_file():
             raise UserError(f"the shipped G1 {who} is missing ({path})")
     run = RunDir.create("g1", "quickstart-rig", root=run_root)
     lines = ["# G1 quickstart: the shipped teacher and student on the rig", ""]
-    for who, path in policies:
-        record = run.recordings_dir / ("rig.mcap" if who == "teacher" else f"rig-{who}.mcap")
+    for who, path, suffix, what, episodes in segments:
+        record = run.recordings_dir / f"rig{suffix}.mcap"
         print(f"[g1] the shipped {who} attempts {cycles} place–pick cycle(s) on the G1 rig over Zenoh")
-        # the student gets one episode: its first visit to the table, then the counted cycle(s)
-        result = run_g1_hil(
-            path, cycles, seed=seed, record=record, max_episodes=1 if who == "student" else None
-        )
-        name = "hil.json" if who == "teacher" else f"hil-{who}.json"
-        atomic_write_text(run.path / name, json.dumps(result, indent=2) + "\n")
+        result = run_g1_hil(path, cycles, seed=seed, record=record, max_episodes=episodes)
+        atomic_write_text(run.path / f"hil{suffix}.json", json.dumps(result, indent=2) + "\n")
         summary = {k: result[k] for k in HIL_KEYS}
-        what = (
-            "BC teacher; sim-only privileged channel"
-            if who == "teacher"
-            else "vision student: RGB + proprioception"
-        )
         lines += [
             f"## {who}",
             "",
             f"- policy: `{path}` ({what})",
             *[f"- {k}: {v}" for k, v in summary.items()],
-            *[
-                f"- episode {i + 1}: ended by {r['ended_by']} in stage {r['stage']}"
-                + (
-                    f" ({r['failure']}{', first visit' if r['bootstrap_failed'] else ''})"
-                    if r["failure"]
-                    else ""
-                )
-                for i, r in enumerate(result["per_episode"])
-            ],
+            *[_episode_line(i, r) for i, r in enumerate(result["per_episode"])],
             f"- safety: {result['safety']}",
             f"- recording: `{record}` ({sum(result['channels'].values())} messages on "
             f"{len(result['channels'])} channels, camera frames included; open in Foxglove)",

@@ -8,7 +8,8 @@ padding, then a crop; the camera's small offsets and rotations move the image by
 colour jitter of strength ``colour`` (brightness ± 0.2·c, contrast and per-channel gains × (1 ± 0.2·c):
 lighting level, contrast and colour casts). One draw per window, the same for all its frames, so the
 history sees a consistent camera. The teacher's labels come from the privileged state and do not
-change.
+change. The env's per-frame `g1_visual_dr.augment` (numpy, one draw per frame, no colour casts) has
+already run on the stored frames; this one runs in torch on the sampled batch.
 """
 
 from __future__ import annotations

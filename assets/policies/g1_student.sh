@@ -17,13 +17,8 @@ out=${1:?usage: g1_student.sh OUT [DEMOS]}
 demos=${2:-$out/demos-200.npz}
 here=$(dirname "$0")
 run() { ls -d "$out"/g1-student/*-"$1" | tail -1; }
-big=(--set dagger.capacity=200000 --set dagger.updates_per_batch=16 --set checkpoint_dataset=false)
-dexray g1 student train --teacher "$here/g1_teacher_bc.npz" --run-root "$out" \
-  --set name=phase1 --set total_env_steps=193000
-dexray g1 student train --resume "$(run phase1)" --set total_env_steps=458000 "${big[@]}"
-dexray g1 student train --teacher "$here/g1_teacher_ppo.npz" --run-root "$out" \
-  --init-student "$(run phase1)/student.npz" --set name=phase2-aux --set student.aux=task \
-  --set total_env_steps=2000000 --set checkpoint_every=100 "${big[@]}" --max-minutes 100
+# phases 1 and 2 are the student study's (it also evaluates both and draws phases.png)
+"$here/../studies/g1_student/run.sh" "$out"
 dexray g1 student train --resume "$(run phase2-aux)" --max-minutes 36
 [ -f "$demos" ] || dexray g1 teacher demos --out "$demos"
 dexray g1 student train --teacher "$here/g1_teacher_ppo.npz" --run-root "$out" \

@@ -87,11 +87,12 @@ def final_loss(run: Path, key: str = "train/loss_student_driven", last: int = 50
     """Mean of the last ``last`` logged values of ``key`` (NaN where the run never logged it)."""
     import numpy as np
 
+    from dexray.cluster.errors import UserError
     from dexray.cluster.metrics import read_metrics_columns
 
     try:
         y = read_metrics_columns(run / "metrics.csv", (key,))[key]
-    except Exception:  # noqa: BLE001 - a missing run or column is a gap in the table
+    except UserError:  # no metrics file or no such column: a gap in the table
         return math.nan
     y = y[np.isfinite(y)]
     return float(y[-last:].mean()) if len(y) else math.nan
